@@ -16,12 +16,14 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
 from madpo.envs.catalog import ScenarioError, check_scenario
+from madpo.envs.scenarios import ACTION_MAPS
+from madpo.nets import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
 
 ORDERS = ("random", "default", "specialization")
 INCENTIVES = ("cs", "kl", "entropy", "none")
-VARIANTS = ("paper", "released")  # MADPO as the paper specifies it | as the authors' code computes it
+KERNEL_ACTIONS = ("executed", "raw")  # MADPO: what its action kernels compare
 OBS_MODES = ("global", "local")
 
 
@@ -35,6 +37,10 @@ def algorithms() -> list[str]:
 
 def budgets() -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / "budget").glob("*.yaml"))
+
+
+def presets() -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / "preset").glob("*.yaml"))
 
 
 def _group_choice(overrides: list[str], group: str) -> str | None:
@@ -59,6 +65,9 @@ def _check_choices(overrides: list[str]) -> None:
     budget = _group_choice(overrides, "budget")
     if budget is not None and budget not in budgets():
         raise ConfigError(f"unknown budget {budget!r}; valid budgets: {', '.join(budgets())}")
+    preset = _group_choice(overrides, "preset")
+    if preset is not None and preset not in presets():
+        raise ConfigError(f"unknown preset {preset!r}; valid presets: {', '.join(presets())}")
 
 
 def _one_line(exc: Exception) -> str:
@@ -80,7 +89,7 @@ def _override_error(exc: Exception, overrides: list[str]) -> str:
 
 
 def _known_keys(overrides: list[str]) -> list[str]:
-    groups = [o for o in overrides if o.split("=")[0] in ("algo", "env", "budget")]
+    groups = [o for o in overrides if o.split("=")[0] in ("algo", "env", "budget", "preset")]
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -159,14 +168,17 @@ def validate(cfg: DictConfig) -> None:
         _require(_is_number(algo.lam) and 0.0 <= algo.lam <= 1.0, "algo.lam", algo.lam, "must be in [0, 1]")
     if "sigma" in algo:
         _require(_is_number(algo.sigma) and algo.sigma > 0, "algo.sigma", algo.sigma, "must be > 0")
-    if "variant" in algo:
-        variants = ", ".join(VARIANTS)
-        _require(algo.variant in VARIANTS, "algo.variant", algo.variant, f"must be one of {variants}")
-        if algo.variant == "released":
-            _require(algo.incentive == "cs", "algo.incentive", algo.incentive, "variant=released needs cs")
-    if "div_coef" in algo:
-        positive = _is_number(algo.div_coef) and algo.div_coef > 0
-        _require(positive, "algo.div_coef", algo.div_coef, "must be > 0")
+    if "kernel_actions" in algo:
+        choices = ", ".join(KERNEL_ACTIONS)
+        _require(
+            algo.kernel_actions in KERNEL_ACTIONS,
+            "algo.kernel_actions",
+            algo.kernel_actions,
+            f"must be one of {choices}",
+        )
+    for key in ("div_coef", "runaway_factor"):
+        if key in algo:
+            _require(_is_number(algo[key]) and algo[key] > 0, f"algo.{key}", algo[key], "must be > 0")
     if "divergence_samples" in algo:
         value = algo.divergence_samples
         ok = isinstance(value, int) and not isinstance(value, bool) and value >= 2
@@ -200,15 +212,15 @@ def validate(cfg: DictConfig) -> None:
     ):
         value = cfg.train[key]
         _require(isinstance(value, int) and value > 0, f"train.{key}", value, "must be a positive integer")
-    for key in ("actor_lr", "critic_lr", "clip", "max_grad_norm", "init_std"):
+    for key in ("actor_lr", "critic_lr", "clip", "max_grad_norm", "init_std", "std_x_coef", "std_y_coef"):
         value = cfg.train[key]
         _require(_is_number(value) and value > 0, f"train.{key}", value, "must be a positive number")
-    _require(
-        isinstance(cfg.train.layer_norm, bool),
-        "train.layer_norm",
-        cfg.train.layer_norm,
-        "must be true or false",
-    )
+    for key in ("layer_norm", "obs_standardize"):
+        value = cfg.train[key]
+        _require(isinstance(value, bool), f"train.{key}", value, "must be true or false")
+    for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS)):
+        value = cfg.train[key]
+        _require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
     for key in ("gamma", "gae_lambda"):
         value = cfg.train[key]
         _require(_is_number(value) and 0.0 <= value <= 1.0, f"train.{key}", value, "must be in [0, 1]")

@@ -34,6 +34,20 @@ FACTOR_MEAN = "factor/mean"  # HAPPO's M factor (Eq. 2) before the last agent's 
 DIV_INTER = "div/inter"  # MADPO: estimate of D(pi_k^i || pibar_k^{i-1}), mean over agents that have one
 DIV_INTRA = "div/intra"  # MADPO: estimate of D(pi_k^i || pibar_{k-1}^i), mean over agents that have one
 INCENTIVE = "incentive"  # MADPO: the weighted intrinsic term added to the objective, mean over agents
+# An intrinsic term's weight in the actor loss, on each agent's first gradient step of the iteration
+# (algos/base.py incentive_strength): |term| / (|surrogate| + |term|), and the norm of its gradient over
+# the surrogate's. The report warns below NEGLIGIBLE_GRAD_RATIO ("MADPO equals HAPPO here") and above
+# DOMINANT_GRAD_RATIO (the incentive, not the reward, steers the policy).
+INCENTIVE_SHARE = "incentive/share"
+INCENTIVE_GRAD_RATIO = "incentive/grad_ratio"
+NEGLIGIBLE_GRAD_RATIO = 1e-6
+DOMINANT_GRAD_RATIO = 1.0
+
+
+def per_agent(name: str, agent: int) -> str:
+    """The per-agent field of a diagnostic that is also logged as a mean over agents: 'div/inter/agent3'."""
+    return f"{name}/agent{agent}"
+
 
 # Episode topic (plus ITERATION and ENV_STEPS).
 RETURN = "return"

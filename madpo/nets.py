@@ -48,8 +48,17 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     return layer
 
 
+STD_MODES = ("exp", "sigmoid")
+
+
 class GaussianActor(nn.Module):
-    """pi(a|o) = N(mean(o), diag(exp(log_std))^2) with a state-independent log-std."""
+    """pi(a|o) = N(mean(o), diag(std)^2) with a state-independent std, parameterised by `std_param`.
+
+    std_mode "exp": std = exp(std_param), starting at `init_std`, unbounded. "sigmoid" (HARL's DiagGaussian):
+    std = std_y_coef * sigmoid(std_param / std_x_coef) with std_param starting at std_x_coef, so the std
+    starts at std_y_coef * sigmoid(1) (0.366 for HARL's 1 and 0.5) and never exceeds std_y_coef.
+    `log_std` is the log of that std in either mode (with a gradient), which every user reads.
+    """
 
     def __init__(
         self,
@@ -59,10 +68,24 @@ class GaussianActor(nn.Module):
         init_std: float,
         final_gain: float,
         layer_norm: bool = False,
+        std_mode: str = "exp",
+        std_x_coef: float = 1.0,
+        std_y_coef: float = 0.5,
     ):
         super().__init__()
+        if std_mode not in STD_MODES:
+            raise ValueError(f"std_mode must be one of {', '.join(STD_MODES)}, got {std_mode!r}")
         self.mean_net = mlp(obs_dim, hidden, act_dim, final_gain, layer_norm)
-        self.log_std = nn.Parameter(torch.full((act_dim,), math.log(init_std)))
+        self.std_mode, self.std_x_coef, self.log_std_y = std_mode, float(std_x_coef), math.log(std_y_coef)
+        start = math.log(init_std) if std_mode == "exp" else float(std_x_coef)
+        self.std_param = nn.Parameter(torch.full((act_dim,), start))
+
+    @property
+    def log_std(self) -> Tensor:
+        """log std per action dimension, [act_dim]."""
+        if self.std_mode == "exp":
+            return self.std_param
+        return nn.functional.logsigmoid(self.std_param / self.std_x_coef) + self.log_std_y
 
     def forward(self, obs: Tensor) -> Tensor:
         """The action mean."""

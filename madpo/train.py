@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from madpo import envs
 from madpo import metrics as M
 from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
-from madpo.algos.base import NonFiniteLoss
+from madpo.algos.base import Diverged
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
 from madpo.nets import StackedActors, gaussian_log_prob
@@ -45,9 +45,15 @@ def iterations_for(cfg: DictConfig) -> int:
     return math.ceil(cfg.budget.total_steps / (cfg.train.n_envs * cfg.train.rollout_steps))
 
 
-def env_spec(venv: Any) -> EnvSpec:
+def env_spec(venv: Any, action_map: str = "clip") -> EnvSpec:
     if len(set(venv.act_dims)) != 1:
         raise TrainingError(f"agents have different action sizes {venv.act_dims}; all must be equal")
+    if action_map == "affine":  # the policy's [-1, 1] is mapped onto the actuator ranges
+        low = [[-1.0] * d for d in venv.act_dims]
+        high = [[1.0] * d for d in venv.act_dims]
+    else:
+        low = [[float(x) for x in lo] for lo in venv.act_low]
+        high = [[float(x) for x in hi] for hi in venv.act_high]
     return EnvSpec(
         n_agents=venv.n_agents,
         obs_dim=max(venv.obs_dims),
@@ -55,6 +61,8 @@ def env_spec(venv: Any) -> EnvSpec:
         state_dim=venv.state_dim,
         default_order=list(venv.default_order),
         specialization_order=list(venv.specialization_order),
+        act_low=low,
+        act_high=high,
     )
 
 
@@ -70,12 +78,13 @@ class Collector:
         self.obs = torch.zeros(spec.n_agents, venv.n_envs, spec.obs_dim)  # current obs, zero-padded
         self.state = torch.zeros(venv.n_envs, spec.state_dim)
         self.generator = torch.Generator().manual_seed(seed)  # action noise
+        self.standardize = standardize_rows if cfg.train.obs_standardize else _unchanged
 
     def set_current(self, obs: list[np.ndarray], state: np.ndarray) -> None:
         obs_np = self.obs.numpy()
         for i, d in enumerate(self.obs_dims):
-            obs_np[i, :, :d] = obs[i]
-        self.state.numpy()[:] = state
+            obs_np[i, :, :d] = self.standardize(obs[i])
+        self.state.numpy()[:] = self.standardize(state)
 
     def collect(self, algo: Algorithm, env_steps_before: int) -> list[tuple[int, float, int]]:
         """Fill the buffer; return finished episodes as (env steps at their end, return, length)."""
@@ -100,7 +109,8 @@ class Collector:
                 buf.truncated_np[t] = step.truncated
                 cut = np.flatnonzero(step.truncated & ~step.terminated)
                 if cut.size:
-                    final = torch.from_numpy(np.ascontiguousarray(step.final_state[cut], dtype=np.float32))
+                    final_state = self.standardize(step.final_state[cut])
+                    final = torch.from_numpy(np.ascontiguousarray(final_state, dtype=np.float32))
                     buf.truncation_values[t, torch.from_numpy(cut)] = algo.critic(final)
                 steps_now = env_steps_before + (t + 1) * n_envs
                 episodes += [(steps_now, float(ret), int(length)) for _, ret, length in step.episodes]
@@ -114,6 +124,21 @@ class Collector:
         self.obs.copy_(state["obs"])
         self.state.copy_(state["state"])
         self.generator.set_state(state["generator"])
+
+
+def standardize_rows(x: np.ndarray) -> np.ndarray:
+    """Each row z-scored over its own entries, as HARL's MaMuJoCo wrapper does to every observation and state.
+
+    np.std (population) as HARL; a constant row (std 0) becomes zeros instead of HARL's NaN.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    centred = x - x.mean(axis=-1, keepdims=True)
+    std = centred.std(axis=-1, keepdims=True)
+    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 0)
+
+
+def _unchanged(x: np.ndarray) -> np.ndarray:
+    return x
 
 
 def versions() -> dict[str, str]:
@@ -215,9 +240,10 @@ def build(cfg: DictConfig) -> tuple[Any, Algorithm, Collector]:
         agent_obsk=env.agent_obsk,
         seed=cfg.seed,
         max_episode_steps=env.max_episode_steps,
+        action_map=cfg.train.action_map,
     )
     try:
-        spec = env_spec(venv)
+        spec = env_spec(venv, cfg.train.action_map)
         try:
             algo = make_algorithm(cfg, spec, algo_seed)
         except UnknownAlgorithm as exc:
@@ -266,7 +292,7 @@ def _loop(
         t0 = time.perf_counter()
         try:
             diagnostics, episodes = run_iteration(cfg, algo, collector, iteration)
-        except NonFiniteLoss as exc:
+        except Diverged as exc:
             sink.flush()
             raise TrainingError(f"iteration {iteration}: {exc}") from None
         env_steps = (iteration + 1) * batch_size

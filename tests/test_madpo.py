@@ -100,9 +100,9 @@ def test_the_divergence_gradient_reaches_the_current_policy() -> None:
     term = algo.incentive(1)
     term.backward()
     assert term.item() != 0.0
-    assert actor.log_std.grad.abs().sum() > 0
+    assert actor.std_param.grad.abs().sum() > 0
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.mean_net.parameters())
-    assert algo.actors[0].log_std.grad is None  # the preceding agent's samples carry no gradient
+    assert algo.actors[0].std_param.grad is None  # the preceding agent's samples carry no gradient
 
 
 @pytest.mark.parametrize("incentive", ["kl", "entropy"])
@@ -118,7 +118,9 @@ def test_alternative_incentives_give_finite_terms(incentive: str) -> None:
 def test_incentive_none_is_exactly_happo(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(madpo.envs, "make_vec_env", make_fake_vec_env, raising=False)
     runs = {}
-    for name, overrides in {"happo": ["algo=happo"], "none": ["algo=madpo", "algo.incentive=none"]}.items():
+    # MADPO's intrinsic reward replaces HAPPO's entropy bonus, so the HAPPO it reduces to has none
+    happo = ["algo=happo", "algo.entropy_coef=0.0"]
+    for name, overrides in {"happo": happo, "none": ["algo=madpo", "algo.incentive=none"]}.items():
         sink = MemorySink()
         train_run(compose_config([*overrides, *TINY]), tmp_path / name, sink)
         runs[name] = [
@@ -130,10 +132,17 @@ def test_incentive_none_is_exactly_happo(tmp_path: Path, monkeypatch: pytest.Mon
     assert M.DIV_INTER in cs.records[TOPIC_ITERATION][0]
 
 
-def test_released_variant_uses_index_order_and_the_actor_one_step_earlier(
+def make_released(*overrides: str):
+    cfg = compose_config(
+        ["algo=madpo_released", "train.hidden=[8,8]", "algo.divergence_samples=32", *overrides]
+    )
+    return make_algorithm(cfg, SPEC, seed=5)
+
+
+def test_released_preset_uses_index_order_and_an_independent_actor_one_step_earlier(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    algo = make("algo.variant=released", "algo.sigma=1.0")
+    algo = make_released()
     assert type(algo).__name__ == "ReleasedMADPO"
     monkeypatch.setattr(algo, "agent_order", lambda: [2, 0, 1])
     inter_with: list[tuple[int, bool]] = []
@@ -144,33 +153,53 @@ def test_released_variant_uses_index_order_and_the_actor_one_step_earlier(
         inter_with.append((agent, algo.preceding_log_probs is not None))
 
     monkeypatch.setattr(algo, "begin_agent", spy)
-    first = algo.incentive  # the very first step compares the actor with an identical copy: intra ~ 0
+    # HARL's old_actor is built with its own random weights: the very first step compares the actor with
+    # an unrelated policy, and the step after with the actor itself one step earlier (much closer)
+    assert not torch.equal(algo.step_earlier[0].mean_net[1].weight, algo.actors[0].mean_net[1].weight)
     algo.begin_update(random_batch(seed=1))
     algo.begin_agent(0, None, random_batch(seed=1))
-    assert abs(first(0).item()) < 1e-3  # float32 rounding of D ~ 1e-7, times div_coef 1000
+    unrelated = algo.incentive(0).item()
+    one_step = algo.incentive(0).item()
+    assert unrelated > 100 * abs(one_step) and unrelated > 1.0
     stats = algo.update(random_batch(seed=2))
     assert inter_with[-3:] == [(2, True), (0, False), (1, True)]  # preceding = index i-1, not update order
     assert stats[M.DIV_INTRA] > 0.0 and stats[M.DIV_INTER] > 0.0
+    assert M.per_agent(M.DIV_INTER, 2) in stats and M.per_agent(M.DIV_INTER, 0) not in stats
     # the "earlier" copy trails the actor by one gradient step, and survives a checkpoint
-    clone = make("algo.variant=released", "algo.sigma=1.0")
+    clone = make_released()
     clone.load_state_dict(copy.deepcopy(algo.state_dict()))
     nxt = random_batch(seed=3)
     monkeypatch.setattr(clone, "agent_order", lambda: [2, 0, 1])
     assert algo.update(nxt) == clone.update(nxt)
 
 
+def test_released_preset_is_complete_and_ignores_the_paper_tables() -> None:
+    for env, preset in (("Walker2d-6x1", "harl"), ("Ant-4x2", "plain")):
+        cfg = compose_config(["algo=madpo_released", f"env={env}", f"preset={preset}"])
+        assert (cfg.algo.lam, cfg.algo.sigma, cfg.algo.div_coef, cfg.algo.entropy_coef) == (
+            0.05,
+            1.0,
+            1000.0,
+            0.0,
+        )
+        train = cfg.train
+        assert list(train.hidden) == [256, 256] and (train.actor_lr, train.clip) == (0.0005, 0.2)
+        assert (train.std, train.layer_norm, train.obs_standardize) == ("sigmoid", True, True)
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("algo.variant=fork", "algo.variant='fork': must be one of paper, released"),
+        ("algo.kernel_actions=tanh", "algo.kernel_actions='tanh': must be one of executed, raw"),
+        ("algo.runaway_factor=0", "algo.runaway_factor=0: must be > 0"),
         ("algo.divergence_samples=1", "algo.divergence_samples=1: must be an integer >= 2"),
     ],
 )
 def test_madpo_options_are_validated(override: str, message: str) -> None:
     with pytest.raises(madpo.config.ConfigError, match=re.escape(message)):
         compose_config(["algo=madpo", override])
-    with pytest.raises(madpo.config.ConfigError, match="variant=released needs cs"):
-        compose_config(["algo=madpo", "algo.variant=released", "algo.incentive=kl"])
+    with pytest.raises(madpo.config.ConfigError, match="unknown config key 'algo.variant'"):
+        compose_config(["algo=madpo", "algo.variant=released"])  # the released code is algo=madpo_released
 
 
 def test_incentive_from_the_reused_batch_forward_equals_its_own_forward(

@@ -7,6 +7,7 @@ Register a new algorithm by decorating its class with `@register` in its own mod
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from types import SimpleNamespace
 from typing import Any, ClassVar, NamedTuple
@@ -46,15 +47,24 @@ class EnvSpec(NamedTuple):
     state_dim: int
     default_order: list[int]
     specialization_order: list[int]
+    # Each agent's action box in the policy's units ([n_agents][act_dim]): what the environment can execute
+    # (train.action_map=affine: [-1, 1]; clip: the actuator ranges). None: [-1, 1] for every dimension.
+    act_low: list[list[float]] | None = None
+    act_high: list[list[float]] | None = None
 
 
-class NonFiniteLoss(ArithmeticError):
+class Diverged(ArithmeticError):
+    """Training cannot go on; the message is one line naming the quantity and why (the trainer adds the
+    iteration)."""
+
+
+class NonFiniteLoss(Diverged):
     """A loss became nan or inf; `quantity` names it (e.g. 'loss/policy of agent 2')."""
 
-    def __init__(self, quantity: str, value: float):
-        self.quantity = quantity
+    def __init__(self, quantity: str, value: float, cause: str | None = None):
+        self.quantity, self.value = quantity, value
         self.value_kind = "nan" if value != value else "inf"
-        super().__init__(f"{quantity} is {self.value_kind}")
+        super().__init__(f"{quantity} is {self.value_kind}" + (f"; {cause}" if cause else ""))
 
 
 REGISTRY: dict[str, type[Algorithm]] = {}
@@ -93,6 +103,54 @@ def check_finite(value: Tensor, quantity: str) -> None:
         )
 
 
+def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
+    """One agent's actor as cfg.train describes it (drawing its initial weights from torch's global RNG)."""
+    train = cfg.train
+    return GaussianActor(
+        spec.obs_dim,
+        spec.act_dim,
+        list(train.hidden),
+        train.init_std,
+        train.final_gain,
+        train.layer_norm,
+        train.std,
+        train.std_x_coef,
+        train.std_y_coef,
+    )
+
+
+def incentive_strength(
+    actor: nn.Module, surrogate: Tensor, incentive: Tensor, agent: int
+) -> dict[str, float]:
+    """How much an intrinsic term weighs against the surrogate (with its entropy bonus) in one actor loss.
+
+    share: |incentive| / (|surrogate| + |incentive|), in [0, 1]. grad_ratio: the norm of the incentive's
+    gradient over the surrogate's, both with respect to the actor's parameters (before clipping): above 1
+    the incentive moves the policy more than the reward does; near 0 it does nothing. Costs one extra
+    backward pass of each term, so the update calls it on an agent's first gradient step only.
+    """
+    params = [p for p in actor.parameters() if p.requires_grad]
+    grads_surrogate = torch.autograd.grad(surrogate, params, retain_graph=True, allow_unused=True)
+    norm_surrogate = _global_norm(grads_surrogate)
+    norm_incentive = 0.0  # a term without a gradient (no fixed policy to compare with yet) moves nothing
+    if incentive.requires_grad:
+        grads = torch.autograd.grad(incentive, params, retain_graph=True, allow_unused=True)
+        norm_incentive = _global_norm(grads)
+    value_s, value_i = abs(surrogate.item()), abs(incentive.item())
+    share = value_i / (value_s + value_i) if value_s + value_i > 0 else 0.0
+    ratio = norm_incentive / norm_surrogate if norm_surrogate > 0 else math.inf
+    return {
+        M.INCENTIVE_SHARE: share,
+        M.INCENTIVE_GRAD_RATIO: ratio,
+        M.per_agent(M.INCENTIVE_SHARE, agent): share,
+        M.per_agent(M.INCENTIVE_GRAD_RATIO, agent): ratio,
+    }
+
+
+def _global_norm(grads: tuple[Tensor | None, ...]) -> float:
+    return math.sqrt(sum(float(g.square().sum()) for g in grads if g is not None))
+
+
 class Algorithm:
     """Base of every on-policy CTDE algorithm: per-agent Gaussian actors, one V critic on the global state."""
 
@@ -109,17 +167,7 @@ class Algorithm:
             seed
         )  # minibatch permutations, reparameterisation noise
         n_actors = 1 if self.shares_actor else spec.n_agents
-        unique = [
-            GaussianActor(
-                spec.obs_dim,
-                spec.act_dim,
-                list(train.hidden),
-                train.init_std,
-                train.final_gain,
-                train.layer_norm,
-            )
-            for _ in range(n_actors)
-        ]
+        unique = [make_actor(cfg, spec) for _ in range(n_actors)]
         optims = [torch.optim.Adam(a.parameters(), lr=train.actor_lr, eps=train.opti_eps) for a in unique]
         self.actors: list[GaussianActor] = unique * spec.n_agents if self.shares_actor else unique
         self.actor_optims: list[torch.optim.Adam] = optims * spec.n_agents if self.shares_actor else optims
@@ -176,6 +224,7 @@ class Algorithm:
         clip = train.clip if clip is None else clip
         entropy_coef = self.cfg.algo.get("entropy_coef", 0.0)
         stats = Stats()
+        first_step = True
         for _ in range(train.ppo_epochs):
             for mb in self.minibatches(obs.shape[0], train.num_minibatches):
                 log_probs = actor.log_prob(obs[mb], actions[mb])
@@ -187,6 +236,8 @@ class Algorithm:
                 entropy = actor.entropy()
                 loss = policy_loss - entropy_coef * entropy
                 extra = self.incentive(agent)
+                if extra is not None and first_step:
+                    stats.add(incentive_strength(actor, loss, extra, agent))
                 if extra is not None:
                     loss = loss - extra
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")
@@ -195,6 +246,7 @@ class Algorithm:
                 grad_norm = nn.utils.clip_grad_norm_(actor.parameters(), train.max_grad_norm)
                 check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
                 optim.step()
+                first_step = False
                 stats.add(
                     {
                         M.LOSS_POLICY: policy_loss.item(),

@@ -22,22 +22,35 @@ maximised, with D the conditional Cauchy-Schwarz estimator of Eq. 11 (madpo/dive
   (a forward hook on the agent's mean network) rather than from a second forward pass and its backward.
 - incentive: cs (Eq. 11) | kl (closed-form Gaussian KL at the same states, same weights) | entropy (the
   policy entropy in place of each divergence, same weights) | none (exactly HAPPO).
-- variant: paper (all of the above) | released (`ReleasedMADPO` below: the authors' HARL fork).
+- kernel_actions: executed (default) | raw. The action kernels compare the actions the environment
+  executes: every sample (reparameterised or fixed) clamped to the agent's action box. With raw actions
+  the objective has no maximum: far apart, the cross kernel means fall like exp(-d^2 / 2 sigma^2), so
+  the estimate grows like d^2 / sigma^2 and its gradient like d / sigma^2, without bound, while the
+  clipped surrogate's pull stays bounded and the environment sees the same saturated controls. At a
+  small sigma the inter-agent term then pushes agents' means apart by tens of action ranges within
+  40 iterations, HAPPO's factor underflows to 0 and an overflowing ratio makes the loss nan
+  (tests/test_madpo.py reproduces it). Inside the box the estimate is at most sum_d (high_d -
+  low_d)^2 / sigma^2 (`box_bound`), and a sample outside the box contributes no gradient.
+- Runaway: a raw-kernel term above `runaway_factor` x that bound ends the run with a one-line diagnosis
+  (the term, the agent, its growth and the action means); so does a non-finite loss, with the term
+  that grew most named beside it.
+- Logged per iteration and per agent (metrics.per_agent): the inter and intra estimates, and on each
+  agent's first gradient step the incentive's share of the actor loss and its gradient-norm ratio to
+  the surrogate (algos/base.py incentive_strength).
+- The authors' released code is a separate algorithm: algo=madpo_released (madpo_released.py).
 """
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import Any, NamedTuple
 
 import torch
-from omegaconf import DictConfig
 from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import Batch, Stats, register
+from madpo.algos.base import Batch, Diverged, EnvSpec, NonFiniteLoss, Stats, register
 from madpo.algos.happo import HAPPO
 
 
@@ -51,20 +64,39 @@ class Samples(NamedTuple):
     log_std: Tensor  # [n_agents, act_dim]
 
 
+def box(spec: EnvSpec) -> tuple[list[list[float]], list[list[float]]]:
+    """Every agent's action box (low, high), [n_agents][act_dim]; [-1, 1] where the spec gives none."""
+    if spec.act_low is None or spec.act_high is None:
+        return [[-1.0] * spec.act_dim] * spec.n_agents, [[1.0] * spec.act_dim] * spec.n_agents
+    return spec.act_low, spec.act_high
+
+
+def box_bound(low: list[float], high: list[float], sigma: float) -> float:
+    """The largest Eq. 11 estimate that actions inside the box [low, high] can give at kernel width sigma.
+
+    Each within-side log is <= 0 and each cross kernel mean is >= exp(-r^2 / 2 sigma^2) with r^2 =
+    sum_d (high_d - low_d)^2 the box's squared diagonal, so D <= r^2 / sigma^2.
+    """
+    return sum((h - lo) ** 2 for lo, h in zip(low, high, strict=True)) / sigma**2
+
+
 @register
 class MADPO(HAPPO):
     name = "madpo"
     reuses_batch_forward = True  # take the incentive's means from PPO's forward (see the module docstring)
 
-    def __new__(cls, cfg: DictConfig, *args: Any, **kwargs: Any) -> MADPO:
-        # algo.variant=released selects the authors' code's behaviour; same config group, same registry name
-        released = cls is MADPO and cfg.algo.get("variant", "paper") == "released"
-        return super().__new__(ReleasedMADPO if released else cls)
-
     def __init__(self, *args: Any, **kwargs: Any):
         super().__init__(*args, **kwargs)
         algo = self.cfg.algo
         self.kind, self.lam, self.sigma = algo.incentive, float(algo.lam), float(algo.sigma)
+        self.executed = algo.kernel_actions == "executed"
+        self.runaway_factor = float(algo.runaway_factor)
+        low, high = box(self.spec)
+        self.act_low, self.act_high = torch.tensor(low), torch.tensor(high)  # [n_agents, act_dim]
+        self.bound = [box_bound(lo, hi, self.sigma) for lo, hi in zip(low, high, strict=True)]
+        self.iteration = 0  # updates done, for the runaway diagnosis
+        self.first_seen: dict[tuple[str, int], tuple[int, float]] = {}  # (term, agent) -> (iteration, value)
+        self.last_means: Tensor | None = None  # the rollout means of the current batch, [n_agents, B, da]
         self.previous: Samples | None = None  # pibar_{k-1}: last iteration's samples
         self.current: Samples | None = None
         self.stats = Stats()
@@ -87,8 +119,15 @@ class MADPO(HAPPO):
         ):
             self.batch_mean = output
 
+    def kernel_view(self, agent: int, actions: Tensor) -> Tensor:
+        """The actions the action kernels compare: clamped to the agent's box unless kernel_actions=raw."""
+        if not self.executed:
+            return actions
+        return torch.clamp(actions, self.act_low[agent], self.act_high[agent])
+
     def begin_update(self, batch: Batch) -> None:
         self.stats = Stats()
+        self.last_means = batch.old_means
         if self.kind == "none":
             return
         idx = divergence.subsample_indices(
@@ -117,7 +156,7 @@ class MADPO(HAPPO):
             return
         if self.kind == "cs" and self.previous is not None:
             # pibar_{k-1}^i's own term does not change while agent i is optimised
-            self.intra_actions = self.previous.actions[agent]
+            self.intra_actions = self.kernel_view(agent, self.previous.actions[agent])
             self.grams_intra_agent = divergence.with_fixed_term(self.grams_intra, self.intra_actions)
         if preceding is None:
             return
@@ -130,6 +169,7 @@ class MADPO(HAPPO):
             noise = torch.randn(self.preceding_mean.shape, generator=self.generator)
             self.preceding_actions = self.preceding_mean + torch.exp(self.preceding_log_std) * noise
         if self.kind == "cs":
+            self.preceding_actions = self.kernel_view(preceding, self.preceding_actions)
             self.grams_inter_agent = divergence.with_fixed_term(self.grams_inter, self.preceding_actions)
 
     def current_mean(self, agent: int) -> Tensor:
@@ -159,7 +199,8 @@ class MADPO(HAPPO):
                 ).mean()
         else:  # cs: reparameterised samples of the current policy at this iteration's states
             mean = self.current_mean(agent)
-            actions = mean + torch.exp(actor.log_std) * torch.randn(mean.shape, generator=self.generator)
+            noise = torch.randn(mean.shape, generator=self.generator)
+            actions = self.kernel_view(agent, mean + torch.exp(actor.log_std) * noise)
             sides = []  # both terms in one estimator call: they share the current policy's own kernel term
             if self.preceding_actions is not None:
                 sides.append((cur.state, self.preceding_actions, self.grams_inter_agent))
@@ -172,20 +213,65 @@ class MADPO(HAPPO):
         weighted = []  # no zero tensor to start from: one autograd node less per gradient step
         if inter is not None:
             weighted.append((self.lam / self.sigma) * inter)
-            self.stats.add({M.DIV_INTER: inter.item()})
+            self.record(M.DIV_INTER, agent, inter.item())
         if intra is not None:
             weighted.append(((1.0 - self.lam) / self.sigma) * intra)
-            self.stats.add({M.DIV_INTRA: intra.item()})
+            self.record(M.DIV_INTRA, agent, intra.item())
         total = sum(weighted[1:], weighted[0]) if weighted else torch.zeros(())
         self.stats.add({M.INCENTIVE: total.item()})
         return total
+
+    def record(self, term: str, agent: int, value: float) -> None:
+        """Log one estimate (mean over agents and per agent); stop a raw-kernel term that runs away."""
+        self.stats.add({term: value, M.per_agent(term, agent): value})
+        self.first_seen.setdefault((term, agent), (self.iteration, value))
+        if self.kind == "cs" and not self.executed and value > self.runaway_factor * self.bound[agent]:
+            raise Diverged(self.runaway(term, agent, value))
+
+    def runaway(self, term: str, agent: int, value: float) -> str:
+        """One line: how the term grew, against what actions inside the box can give, and the cure."""
+        since, first = self.first_seen[(term, agent)]
+        name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
+        means = "" if self.last_means is None else f" (action means up to {self.last_means.abs().max():.3g})"
+        return (
+            f"the {name} divergence of agent {agent} grew from {first:.3g} to {value:.3g} in "
+            f"{self.iteration - since} iterations, {value / self.bound[agent]:.0f}x the "
+            f"{self.bound[agent]:.3g} that executed actions can give at sigma={self.sigma:g}{means}: with "
+            "algo.kernel_actions=raw "
+            "the objective has no maximum; kernel_actions=executed bounds it"
+        )
+
+    def fastest_growing(self) -> str | None:
+        """The logged term with the largest growth since first seen, as one clause (None before any)."""
+        latest = {key: value for key, value in self.stats.values.items() if "/agent" in key}
+        best = None
+        for (term, agent), (since, first) in self.first_seen.items():
+            values = latest.get(M.per_agent(term, agent))
+            if values:
+                growth = values[-1] / first if first > 0 else math.inf
+                if best is None or growth > best[0]:
+                    best = (growth, term, agent, since, first, values[-1])
+        if best is None:
+            return None
+        _, term, agent, since, first, last = best
+        name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
+        return (
+            f"the {name} divergence of agent {agent} had grown from {first:.3g} to {last:.3g} in "
+            f"{self.iteration - since} iterations"
+        )
 
     def end_update(self, batch: Batch) -> None:
         self.previous, self.current = self.current, None  # Algorithm 1, line 14: keep T_k, drop T_{k-1}
         self.batch_obs = self.batch_mean = None  # no graph of the last gradient step kept past the update
 
     def update(self, batch: Batch) -> dict[str, float]:
-        diagnostics = super().update(batch)
+        try:
+            diagnostics = super().update(batch)
+        except NonFiniteLoss as exc:
+            cause = self.fastest_growing()
+            raise NonFiniteLoss(exc.quantity, exc.value, cause) from None
+        finally:
+            self.iteration += 1
         return diagnostics | self.stats.means()
 
     def extra_state(self) -> Any:
@@ -193,79 +279,3 @@ class MADPO(HAPPO):
 
     def load_extra_state(self, state: Any) -> None:
         self.previous = None if state is None else Samples(**state)
-
-
-class ReleasedMADPO(MADPO):
-    """algo.variant=released: what the MADPO authors' released code (a HARL fork) computes, for comparison.
-
-    Differences from the paper (see ../shared/notes/stack.md): the intra-agent term compares the actor with
-    a copy of itself taken one gradient step earlier (kept across iterations, so the first step of an
-    iteration compares with the step before the previous iteration's last); the preceding agent is the one
-    with index i-1, whatever the update order (agent 0 is compared with itself there, a term that is zero
-    with zero gradient, so it is left out); the state kernels run on each agent's own observations and
-    the action kernels on the per-dimension log-probs of the buffered actions; the estimate is in bits
-    (log base 2); the incentive is div_coef * ((1 - lam) intra + lam inter), nothing divided by sigma. The
-    authors used the whole 4000-sample batch (algo.divergence_samples=4000; slow on a CPU).
-    """
-
-    reuses_batch_forward = False  # its kernels run on log-probs, and its actors are deep-copied
-
-    def __init__(self, *args: Any, **kwargs: Any):
-        super().__init__(*args, **kwargs)
-        self.div_coef = float(self.cfg.algo.div_coef)
-        self.step_earlier = [copy.deepcopy(actor) for actor in self.actors]  # HARL-fork's `old_actor`
-
-    def begin_update(self, batch: Batch) -> None:
-        self.stats = Stats()
-        self.idx = divergence.subsample_indices(
-            batch.state.shape[0], self.cfg.algo.divergence_samples, self.generator
-        )
-
-    def begin_agent(self, agent: int, preceding: int | None, batch: Batch) -> None:
-        self.agent, by_index = agent, agent - 1 if agent > 0 else None
-        self.obs, self.actions = batch.obs[agent, self.idx], batch.actions[agent, self.idx]
-        self.grams_intra = divergence.state_grams(self.obs, self.obs, self.sigma)
-        self.preceding_log_probs = None
-        if by_index is not None:
-            self.preceding_obs = batch.obs[by_index, self.idx]
-            with torch.no_grad():
-                self.preceding_log_probs = self.actors[by_index].log_prob_per_dim(
-                    self.preceding_obs, batch.actions[by_index, self.idx]
-                )
-            self.grams_inter = divergence.state_grams(self.obs, self.preceding_obs, self.sigma)
-
-    def incentive(self, agent: int) -> Tensor | None:
-        actor, earlier = self.actors[agent], self.step_earlier[agent]
-        log_probs = actor.log_prob_per_dim(self.obs, self.actions)
-        with torch.no_grad():
-            earlier_log_probs = earlier.log_prob_per_dim(self.obs, self.actions)
-        earlier.load_state_dict(actor.state_dict())  # this step's parameters are the next step's "earlier"
-        intra = divergence.conditional_cs_divergence(
-            self.obs, log_probs, self.obs, earlier_log_probs, self.sigma, state_grams=self.grams_intra
-        ) / math.log(2.0)
-        self.stats.add({M.DIV_INTRA: intra.item()})
-        total = (1.0 - self.lam) * intra
-        if self.preceding_log_probs is not None:
-            inter = divergence.conditional_cs_divergence(
-                self.obs,
-                log_probs,
-                self.preceding_obs,
-                self.preceding_log_probs,
-                self.sigma,
-                state_grams=self.grams_inter,
-            ) / math.log(2.0)
-            self.stats.add({M.DIV_INTER: inter.item()})
-            total = total + self.lam * inter
-        total = self.div_coef * total
-        self.stats.add({M.INCENTIVE: total.item()})
-        return total
-
-    def end_update(self, batch: Batch) -> None:
-        pass
-
-    def extra_state(self) -> Any:
-        return {"step_earlier": [a.state_dict() for a in self.step_earlier]}
-
-    def load_extra_state(self, state: Any) -> None:
-        for actor, saved in zip(self.step_earlier, state["step_earlier"], strict=True):
-            actor.load_state_dict(saved)

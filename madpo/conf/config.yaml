@@ -1,11 +1,15 @@
 # Root config. Compose with madpo.config.compose_config(["algo=madpo", "env=Ant-4x2", ...]).
 # Paper Table 1 values live under `train`; per-scenario (Table 2/3/4) values and the rollout shape of
-# each suite come from env/<scenario>.yaml.
+# each suite come from env/<scenario>.yaml; what the paper leaves open comes from the preset (HARL's
+# defaults, or `plain`) and, per algorithm and scenario, from tuned/<preset>/<algo>/<scenario>.yaml
+# (HARL's tuned MA-MuJoCo values). Later entries override earlier ones; the command line overrides all.
 defaults:
+  - _self_
+  - preset: harl
   - algo: happo
   - env: HalfCheetah-6x1
   - budget: smoke
-  - _self_
+  - optional tuned: ${preset}/${algo}/${env}
 
 seed: 1
 # Parallelism comes from running many runs at once, so each run is single-threaded by default.
@@ -25,8 +29,7 @@ train:
   value_norm: true
   final_gain: 0.01
   activation: relu
-  layer_norm: false     # true = HARL's use_feature_normalization: LayerNorm on the input and after each hidden layer
-  init_std: 0.5         # HARL: std_y_coef 0.5 -> initial action std 0.5, state-independent log-std
+  # obs_standardize, std, std_x_coef, std_y_coef, init_std, layer_norm, action_map: from preset/<name>.yaml
   hidden: ${env.hidden}
   actor_lr: ${env.actor_lr}
   critic_lr: ${env.critic_lr}

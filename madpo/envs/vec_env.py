@@ -19,6 +19,7 @@ from madpo.envs._mamujoco import MultiAgentMujocoEnv, build_obs
 from madpo.envs.catalog import check_scenario
 from madpo.envs.robots import ROBOTS, Locomotion
 from madpo.envs.scenarios import (
+    ACTION_MAPS,
     OBS_MODES,
     agent_joint_names,
     check_int,
@@ -65,9 +66,13 @@ class MaMuJoCoVecEnv:
         agent_obsk: int = 1,
         seed: int = 0,
         max_episode_steps: int = 1000,
+        action_map: str = "clip",
     ):
         check_scenario(name)
         self.n_envs = check_int("n_envs", n_envs, 1)
+        if action_map not in ACTION_MAPS:
+            raise ValueError(f"action_map must be one of {', '.join(ACTION_MAPS)}, got {action_map!r}")
+        self.action_map = action_map
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {', '.join(OBS_MODES)}, got {obs_mode!r}")
         self.name = name
@@ -109,6 +114,9 @@ class MaMuJoCoVecEnv:
         self.agent_act_ids = [[int(node.act_ids) for node in part] for part in partitions]
         ctrlrange = self.model.actuator_ctrlrange
         self._ctrl_low, self._ctrl_high = ctrlrange[:, 0].copy(), ctrlrange[:, 1].copy()
+        # affine map: ctrl = centre + half_range * action takes [-1, 1] onto each actuator's range
+        self._ctrl_centre = (self._ctrl_high + self._ctrl_low) / 2.0
+        self._ctrl_half_range = (self._ctrl_high - self._ctrl_low) / 2.0
         self.act_low = [ctrlrange[ids, 0].astype(np.float32) for ids in self.agent_act_ids]
         self.act_high = [ctrlrange[ids, 1].astype(np.float32) for ids in self.agent_act_ids]
         self.default_order = list(range(self.n_agents))
@@ -213,6 +221,16 @@ class MaMuJoCoVecEnv:
     # ---- step -------------------------------------------------------------------------------------------
     def to_ctrl(self, actions: list[np.ndarray]) -> np.ndarray:
         """The MuJoCo controls [n_envs, nu] that per-agent actions become: checked, mapped, clipped."""
+        return self._controls(actions)[0]
+
+    def _controls(self, actions: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """(controls the physics gets, controls the control cost is charged on), both [n_envs, nu].
+
+        action_map "clip": actions are actuator controls, clipped to the ranges first, and the cost is
+        charged on the clipped values. "affine" (HARL's NormalizedActions): [-1, 1] maps onto each range;
+        MuJoCo's ctrllimited clamp limits what the physics sees, and the cost is charged on the mapped,
+        unclipped control, as gymnasium charges the action it was given.
+        """
         if len(actions) != self.n_agents:
             raise ValueError(f"{self.name}: expected actions for {self.n_agents} agents, got {len(actions)}")
         try:
@@ -227,15 +245,21 @@ class MaMuJoCoVecEnv:
         if not np.isfinite(joint).all():
             raise ValueError(f"{self.name}: actions contain NaN or infinite values")
         ctrl = joint if self._ctrl_from_actions is None else joint[:, self._ctrl_from_actions]
+        charged = None
+        if self.action_map == "affine":
+            ctrl *= self._ctrl_half_range
+            ctrl += self._ctrl_centre
+            charged = ctrl.copy()
         # maximum/minimum rather than np.clip: the same result for finite values, without clip's overhead.
         np.maximum(ctrl, self._ctrl_low, out=ctrl)
-        return np.minimum(ctrl, self._ctrl_high, out=ctrl)
+        np.minimum(ctrl, self._ctrl_high, out=ctrl)
+        return ctrl, ctrl if charged is None else charged
 
     def step(self, actions: list[np.ndarray]) -> VecStep:
-        """Apply per-agent actions ([n_envs, act_dims[i]] each, clipped to the bounds) to every copy."""
+        """Apply per-agent actions ([n_envs, act_dims[i]] each, mapped by `action_map`) to every copy."""
         if self._needs_reset:
             raise RuntimeError(f"{self.name}: call reset() before step()")
-        ctrl = self.to_ctrl(actions)
+        ctrl, charged = self._controls(actions)
         model, frame_skip, rules = self.model, self.frame_skip, self.rules
         mj_step = mujoco.mj_step
         rne = mujoco.mj_rnePostConstraint if rules.needs_rne_post_constraint else None
@@ -252,7 +276,7 @@ class MaMuJoCoVecEnv:
         raw = self._raw
         rules.clip_raw(raw)
         x_after = rules.x_position(raw)
-        reward = rules.reward(self._x, x_after, ctrl, raw)
+        reward = rules.reward(self._x, x_after, charged, raw)
         terminated = rules.terminated(raw)
         self._x = x_after
         self._steps += 1

@@ -1,6 +1,8 @@
 # MADPO: HAPPO plus the mutual policy divergence of Eq. 3/10, estimated with Eq. 11.
 name: madpo
 order: random
+# The mutual divergence is MADPO's intrinsic reward in place of HAPPO's entropy bonus (Eq. 10; the
+# authors' code drops the entropy term when the divergence is on).
 entropy_coef: 0.0
 incentive: cs          # cs (conditional Cauchy-Schwarz, default) | kl | entropy | none  (paper Fig. 5)
 lam: ${env.lam}        # weight of the inter-agent term; 1 - lam weights the intra-agent term
@@ -9,7 +11,10 @@ sigma: ${env.sigma}    # Gaussian kernel width; the terms are scaled by lam/sigm
 # estimator costs ~n^2 per gradient step: 128 keeps MADPO near HAPPO's wall time (make bench-train
 # prints the cost at 256 and 1000 too); the paper does not say how many it used.
 divergence_samples: 128
-# paper: the method as the paper specifies it | released: what the authors' released code (a HARL fork)
-# computes, for comparison (madpo/algos/madpo.py, ReleasedMADPO, lists the differences).
-variant: paper
-div_coef: 1000.0       # released variant only: the multiplier of its divergence (nothing divides by sigma)
+# executed: the action kernels compare actions clamped to the action box (what the robot executes), which
+# bounds the objective; raw: the sampled actions as they are, whose objective has no maximum (at a small
+# sigma agents' means run apart until the loss is nan; madpo/algos/madpo.py).
+kernel_actions: executed
+# A raw-kernel estimate above this many times the most that executed actions can give ends the run with
+# a diagnosis instead of running on into nan.
+runaway_factor: 10.0

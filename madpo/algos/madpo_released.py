@@ -1,0 +1,104 @@
+"""MADPO as the authors' released code computes it (hwdou6677/MADPO at 0596056, a HARL fork), for comparison.
+
+HAPPO plus, at every actor gradient step, div_coef * ((1 - lam) D_intra + lam D_inter) added to the
+objective, with D the conditional CS estimator in bits. It differs from the paper (madpo.py) in what the
+terms compare (../shared/notes/stack.md; docs/baselines.md):
+- intra: the actor against a copy of itself one gradient step earlier. The copy is built as a separate
+  actor with its own random initialisation (HARL's `old_actor`), so the very first step compares with an
+  unrelated random policy; after each step it takes the actor's parameters from before the step, and it
+  is kept across iterations (the first step of an iteration compares with the previous one's last).
+- inter: against the agent with index i-1, whatever the update order. Agent 0 is compared with itself on
+  the same samples there, a term that is zero with zero gradient, so it is left out.
+- kernels: states are each agent's own (per-row standardised) observations; "actions" are the per-
+  dimension log-probs of the buffered actions under each actor. One kernel width sigma for both, and
+  nothing divides by sigma. The preceding agent's samples are an independent subset of its batch (the
+  released code draws a separate permutation of that agent's buffer).
+- The authors use the whole 4000-sample batch (algo.divergence_samples=4000; bench-divergence prints
+  the bias and spread of smaller subsets against it).
+The preset (conf/algo/madpo_released.yaml) also sets the released code's networks and training settings.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from madpo import divergence
+from madpo import metrics as M
+from madpo.algos.base import Batch, Stats, make_actor, register
+from madpo.algos.happo import HAPPO
+
+
+@register
+class ReleasedMADPO(HAPPO):
+    name = "madpo_released"
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        algo = self.cfg.algo
+        self.lam, self.sigma, self.div_coef = float(algo.lam), float(algo.sigma), float(algo.div_coef)
+        self.step_earlier = [make_actor(self.cfg, self.spec) for _ in self.actors]  # HARL-fork's `old_actor`
+        self.stats = Stats()
+
+    def begin_update(self, batch: Batch) -> None:
+        self.stats = Stats()
+        n, size = batch.state.shape[0], self.cfg.algo.divergence_samples
+        self.idx = divergence.subsample_indices(n, size, self.generator)
+        self.preceding_idx = divergence.subsample_indices(n, size, self.generator)
+
+    def begin_agent(self, agent: int, preceding: int | None, batch: Batch) -> None:
+        by_index = agent - 1 if agent > 0 else None
+        self.obs, self.actions = batch.obs[agent, self.idx], batch.actions[agent, self.idx]
+        self.grams_intra = divergence.state_grams(self.obs, self.obs, self.sigma)
+        self.preceding_log_probs = None
+        if by_index is not None:
+            self.preceding_obs = batch.obs[by_index, self.preceding_idx]
+            with torch.no_grad():
+                self.preceding_log_probs = self.actors[by_index].log_prob_per_dim(
+                    self.preceding_obs, batch.actions[by_index, self.preceding_idx]
+                )
+            self.grams_inter = divergence.state_grams(
+                self.obs, self.preceding_obs, self.sigma, actions_q=self.preceding_log_probs
+            )
+
+    def incentive(self, agent: int) -> Tensor | None:
+        actor, earlier = self.actors[agent], self.step_earlier[agent]
+        log_probs = actor.log_prob_per_dim(self.obs, self.actions)
+        with torch.no_grad():
+            earlier_log_probs = earlier.log_prob_per_dim(self.obs, self.actions)
+        earlier.load_state_dict(actor.state_dict())  # this step's parameters are the next step's "earlier"
+        intra = divergence.conditional_cs_divergence(
+            self.obs, log_probs, self.obs, earlier_log_probs, self.sigma, state_grams=self.grams_intra
+        ) / math.log(2.0)
+        self.record(M.DIV_INTRA, agent, intra.item())
+        total = (1.0 - self.lam) * intra
+        if self.preceding_log_probs is not None:
+            inter = divergence.conditional_cs_divergence(
+                self.obs,
+                log_probs,
+                self.preceding_obs,
+                self.preceding_log_probs,
+                self.sigma,
+                state_grams=self.grams_inter,
+            ) / math.log(2.0)
+            self.record(M.DIV_INTER, agent, inter.item())
+            total = total + self.lam * inter
+        total = self.div_coef * total
+        self.stats.add({M.INCENTIVE: total.item()})
+        return total
+
+    def record(self, term: str, agent: int, value: float) -> None:
+        self.stats.add({term: value, M.per_agent(term, agent): value})
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        return super().update(batch) | self.stats.means()
+
+    def extra_state(self) -> Any:
+        return {"step_earlier": [a.state_dict() for a in self.step_earlier]}
+
+    def load_extra_state(self, state: Any) -> None:
+        for actor, saved in zip(self.step_earlier, state["step_earlier"], strict=True):
+            actor.load_state_dict(saved)

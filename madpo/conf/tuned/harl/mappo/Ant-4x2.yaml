@@ -1,0 +1,4 @@
+# @package _global_
+# mappo on Ant-4x2: HARL's tuned config tuned_configs/mamujoco/Ant-v2-4x2/mappo/config.json (d539bad)
+algo:
+  entropy_coef: 0.0
