@@ -43,8 +43,8 @@ class Crash(Exception):
         "happo",
         "mappo",
         "madpo",
-        "madpo algo.variant=released",
-        *(f"{name} train.layer_norm=true" for name in ("happo", "mappo", "hatrpo", "madpo")),
+        "madpo_released",
+        *(f"{name} preset=plain" for name in ("happo", "mappo", "hatrpo", "madpo")),
     ],
 )
 def test_resume_after_a_crash_equals_an_uninterrupted_run(algo: str, tmp_path: Path, fake_env: None) -> None:
