@@ -79,11 +79,15 @@ class Collector:
         self.state = torch.zeros(venv.n_envs, spec.state_dim)
         self.generator = torch.Generator().manual_seed(seed)  # action noise
         self.standardize = standardize_rows if cfg.train.obs_standardize else _unchanged
+        self.equal_obs_dims = len(set(self.obs_dims)) == 1  # global observations: one call for all agents
 
     def set_current(self, obs: list[np.ndarray], state: np.ndarray) -> None:
         obs_np = self.obs.numpy()
-        for i, d in enumerate(self.obs_dims):
-            obs_np[i, :, :d] = self.standardize(obs[i])
+        if self.equal_obs_dims:
+            obs_np[:] = self.standardize(np.stack(obs))
+        else:
+            for i, d in enumerate(self.obs_dims):
+                obs_np[i, :, :d] = self.standardize(obs[i])
         self.state.numpy()[:] = self.standardize(state)
 
     def collect(self, algo: Algorithm, env_steps_before: int) -> list[tuple[int, float, int]]:
