@@ -1,7 +1,10 @@
 """The vector env equals gymnasium-robotics' MaMuJoCo parallel_env exactly, in every scenario and obs mode.
 
 Each vector-env copy i is compared with its own parallel_env reset with `copy_seeds[i]` (same reset noise),
-stepped with the same (clipped) actions and reset whenever it finishes, as the vector env auto-resets.
+stepped with the same actions and reset whenever it finishes, as the vector env auto-resets. With
+action_map=clip the reference gets the actions clipped to the actuator ranges; with affine it gets them
+mapped from [-1, 1] onto the ranges and not clipped (HARL's NormalizedActions), so out-of-range actions
+are charged their control cost by gymnasium itself while MuJoCo clamps what the physics sees.
 Observations, state and reward are compared after the cast to float32 the vector env returns, bit for bit.
 """
 
@@ -30,11 +33,12 @@ def assert_same(actual, expected, what: str) -> None:
     assert np.array_equal(f32(actual), f32(expected)), f"{what}: differs from gymnasium-robotics"
 
 
+@pytest.mark.parametrize("action_map", ["clip", "affine"])
 @pytest.mark.parametrize("name", MAMUJOCO_SCENARIOS)
-def test_vector_env_equals_mamujoco(name: str) -> None:
+def test_vector_env_equals_mamujoco(name: str, action_map: str) -> None:
     time_limit = TIME_LIMIT.get(name, 50)
     venvs = {
-        mode: make_vec_env(name, N_ENVS, mode, seed=5, max_episode_steps=time_limit)
+        mode: make_vec_env(name, N_ENVS, mode, seed=5, max_episode_steps=time_limit, action_map=action_map)
         for mode in ("global", "local")
     }
     glob, local = venvs["global"], venvs["local"]
@@ -67,10 +71,14 @@ def test_vector_env_equals_mamujoco(name: str) -> None:
         g, lo = glob.step(actions), local.step(actions)
         assert np.array_equal(g.reward, lo.reward) and np.array_equal(g.state, lo.state)
         for i, ref in enumerate(refs):
-            ref_actions = {
-                agent: np.clip(actions[k][i].astype(np.float64), *ctrlrange[glob.agent_act_ids[k]].T)
-                for k, agent in enumerate(agents)
-            }
+            ref_actions = {}
+            for k, agent in enumerate(agents):
+                low, high = ctrlrange[glob.agent_act_ids[k]].T
+                action = actions[k][i].astype(np.float64)
+                if action_map == "clip":
+                    ref_actions[agent] = np.clip(action, low, high)
+                else:
+                    ref_actions[agent] = (high + low) / 2.0 + (high - low) / 2.0 * action
             ref_obs, reward, terminated, truncated, _ = ref.step(ref_actions)
             a0 = agents[0]
             assert_same(g.reward[i], reward[a0], f"step {t} reward, copy {i}")

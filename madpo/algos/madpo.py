@@ -224,7 +224,8 @@ class MADPO(HAPPO):
     def record(self, term: str, agent: int, value: float) -> None:
         """Log one estimate (mean over agents and per agent); stop a raw-kernel term that runs away."""
         self.stats.add({term: value, M.per_agent(term, agent): value})
-        self.first_seen.setdefault((term, agent), (self.iteration, value))
+        if math.isfinite(value):
+            self.first_seen.setdefault((term, agent), (self.iteration, value))
         if self.kind == "cs" and not self.executed and value > self.runaway_factor * self.bound[agent]:
             raise Diverged(self.runaway(term, agent, value))
 
@@ -234,8 +235,8 @@ class MADPO(HAPPO):
         name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
         means = "" if self.last_means is None else f" (action means up to {self.last_means.abs().max():.3g})"
         return (
-            f"the {name} divergence of agent {agent} grew from {first:.3g} to {value:.3g} in "
-            f"{self.iteration - since} iterations, {value / self.bound[agent]:.0f}x the "
+            f"the {name} divergence of agent {agent} grew from {first:.3g} at iteration {since} to "
+            f"{value:.3g}, {value / self.bound[agent]:.0f}x the "
             f"{self.bound[agent]:.3g} that executed actions can give at sigma={self.sigma:g}{means}: with "
             "algo.kernel_actions=raw "
             "the objective has no maximum; kernel_actions=executed bounds it"
@@ -247,7 +248,7 @@ class MADPO(HAPPO):
         best = None
         for (term, agent), (since, first) in self.first_seen.items():
             values = latest.get(M.per_agent(term, agent))
-            if values:
+            if values and math.isfinite(values[-1]):
                 growth = values[-1] / first if first > 0 else math.inf
                 if best is None or growth > best[0]:
                     best = (growth, term, agent, since, first, values[-1])
@@ -256,8 +257,8 @@ class MADPO(HAPPO):
         _, term, agent, since, first, last = best
         name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
         return (
-            f"the {name} divergence of agent {agent} had grown from {first:.3g} to {last:.3g} in "
-            f"{self.iteration - since} iterations"
+            f"the {name} divergence of agent {agent} had grown from {first:.3g} at iteration {since} "
+            f"to {last:.3g}"
         )
 
     def end_update(self, batch: Batch) -> None:
