@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from harness.report import figures, stats, tables
+from harness.report.incentive import incentive_section
 from harness.report.load import (
     Curve,
     ReportData,
@@ -781,6 +782,7 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
             builder.iqm_curves()
         builder.final_scores()
         builder.studies()
+        incentive_section(data, builder._save_figure, builder._save_table, builder.result.warnings.append)
         builder.wall_time()
         builder.coverage_tables()
         result = builder.result

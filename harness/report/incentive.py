@@ -1,0 +1,144 @@
+"""The report's incentive-strength section: does MADPO's intrinsic term act, and does it take over?
+
+For every arm that logs `incentive/grad_ratio` (the norm of the incentive's gradient over the clipped
+surrogate's, on each agent's first gradient step; madpo/algos/base.py incentive_strength), one panel per
+scenario of its median over runs against env steps, a table of the per-run medians, and a warning where
+the incentive is negligible ("MADPO equals HAPPO here") or dominant (it, not the reward, steers).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from harness.report import figures, tables
+from harness.report.load import ReportData, RunRecord
+from madpo import metrics as M
+
+STEM = "incentive_strength"
+TITLE = "Incentive strength"
+
+
+def arm_label(run: RunRecord) -> str:
+    """The algorithm plus the overrides that set the run apart, e.g. 'MADPO sigma=1'."""
+    parts = [
+        f"{key.rsplit('.', 1)[-1]}={_fmt(value)}" for key, value in sorted(run.variant_overrides.items())
+    ]
+    return " ".join([run.algorithm.upper(), *parts])
+
+
+def _fmt(value: object) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def verdict(median_ratio: float) -> str:
+    if not np.isfinite(median_ratio):
+        return "n/a"
+    if median_ratio < M.NEGLIGIBLE_GRAD_RATIO:
+        return "negligible: MADPO equals HAPPO here"
+    if median_ratio > M.DOMINANT_GRAD_RATIO:
+        return "dominant: the incentive, not the reward, steers"
+    return "acts"
+
+
+def strength_frames(data: ReportData) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(per step: scenario, arm, step, median grad ratio over runs), (per run: its medians over the run)."""
+    tidy = data.tidy
+    wanted = tidy[tidy["metric"].isin([M.INCENTIVE_GRAD_RATIO, M.INCENTIVE_SHARE])]
+    if wanted.empty:
+        return pd.DataFrame(), pd.DataFrame()
+    arms = {(r.sweep, r.cell): arm_label(r) for r in data.runs}
+    frame = wanted.assign(
+        arm=[arms.get((s, c), "?") for s, c in zip(wanted["sweep"], wanted["cell"], strict=True)],
+        metric=wanted["metric"].astype(str),
+        scenario=wanted["scenario"].astype(str),
+    )
+    ratio = frame[frame["metric"] == M.INCENTIVE_GRAD_RATIO]
+    curves = ratio.groupby(["scenario", "arm", "step"], sort=True)["value"].median().reset_index()
+    per_run = (
+        frame.groupby(["scenario", "arm", "sweep", "cell", "metric"], observed=True)["value"]
+        .median()
+        .unstack("metric")
+        .reset_index()
+    )
+    return curves, per_run
+
+
+def strength_figure(curves: pd.DataFrame, scenarios: list[str]) -> Figure:
+    cols = min(len(scenarios), 3)
+    rows = -(-len(scenarios) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows + 0.9), squeeze=False)
+    arms = sorted(curves["arm"].unique(), key=figures.label_order)
+    colors = figures.colors_for(arms)
+    for ax, scenario in zip(axes.flat, scenarios, strict=False):
+        for arm in arms:
+            line = curves[(curves["scenario"] == scenario) & (curves["arm"] == arm)]
+            if not line.empty:
+                ax.plot(line["step"], line["value"].clip(lower=1e-12), label=arm, color=colors[arm], lw=1.3)
+        ax.axhline(M.DOMINANT_GRAD_RATIO, color="k", ls="--", lw=0.8)
+        ax.axhline(M.NEGLIGIBLE_GRAD_RATIO, color="k", ls=":", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_title(scenario, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("|grad incentive| / |grad surrogate|")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(scenarios) :]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=8, frameon=False)
+    fig.suptitle(
+        "Incentive strength: median over runs (dashed: dominant above 1; dotted: negligible below 1e-6)"
+    )
+    fig.tight_layout(rect=(0, 0.12 if len(labels) > 4 else 0.08, 1, 0.95))
+    return fig
+
+
+def incentive_section(
+    data: ReportData,
+    save_figure: Callable[[Figure, str, str, str], None],
+    save_table: Callable[[tables.Table], None],
+    warn: Callable[[str], None],
+) -> None:
+    curves, per_run = strength_frames(data)
+    if curves.empty:
+        return
+    scenarios = sorted(curves["scenario"].unique())
+    save_figure(
+        strength_figure(curves, scenarios),
+        STEM,
+        TITLE,
+        "Norm of the intrinsic term's gradient over the clipped surrogate's (with its entropy bonus), "
+        "both with respect to the actor's parameters on each agent's first gradient step of an iteration, "
+        "mean over agents; line: median over the arm's runs per iteration.",
+    )
+    rows = []
+    for (scenario, arm), group in per_run.groupby(["scenario", "arm"], sort=True):
+        ratio = float(group[M.INCENTIVE_GRAD_RATIO].median()) if M.INCENTIVE_GRAD_RATIO in group else np.nan
+        share = float(group[M.INCENTIVE_SHARE].median()) if M.INCENTIVE_SHARE in group else np.nan
+        rows.append(
+            {
+                "scenario": scenario,
+                "arm": arm,
+                "runs": len(group),
+                "grad ratio (median)": ratio,
+                "loss share (median)": share,
+                "verdict": verdict(ratio),
+            }
+        )
+        if verdict(ratio) not in ("acts", "n/a"):
+            warn(f"{arm} on {scenario}: incentive {verdict(ratio)} (median gradient ratio {ratio:.3g})")
+    save_table(
+        tables.Table(
+            STEM,
+            TITLE,
+            "Per run: the median over its iterations of the incentive's gradient ratio and of its share "
+            "|incentive| / (|surrogate| + |incentive|) of the actor loss; per arm and scenario: the median "
+            f"over runs. Negligible below {M.NEGLIGIBLE_GRAD_RATIO:g}, dominant above "
+            f"{M.DOMINANT_GRAD_RATIO:g}.",
+            pd.DataFrame(rows),
+        )
+    )
