@@ -60,15 +60,8 @@ def test_each_arm_gets_a_line_a_verdict_and_extremes_a_warning() -> None:
     incentive_section(data, lambda fig, *rest: figures.append(fig), saved.append, warnings.append)
     assert len(figures) == 1
     lines = figures[0].axes[0].get_lines()
-    assert (
-        sorted(line.get_label() for line in lines if not line.get_label().startswith("_"))
-        == [
-            "MADPO sigma=10",
-            "MADPO sigma=1000",
-            "MADPO sigma=1",
-        ]
-        or len([ln for ln in lines if not ln.get_label().startswith("_")]) == 3
-    )
+    labels = {line.get_label() for line in lines if not line.get_label().startswith("_")}
+    assert labels == {"MADPO sigma=1", "MADPO sigma=10", "MADPO sigma=1000"}
     table = saved[0].frame.set_index("arm")
     assert table.loc["MADPO sigma=1", "verdict"].startswith("dominant")
     assert table.loc["MADPO sigma=1000", "verdict"].startswith("negligible: MADPO equals HAPPO")
