@@ -53,21 +53,22 @@ def tidy(runs: dict[str, float]) -> pd.DataFrame:
 
 
 def test_each_arm_gets_a_line_a_verdict_and_extremes_a_warning() -> None:
-    ratios = {"a": 3.0, "b": 1e-9, "c": 0.05}
-    sigmas = {"a": 1.0, "b": 1000.0, "c": 10.0}
+    ratios = {"b": 1e-9, "a": 3.0, "c": 0.05}
+    sigmas = {"a": 3.0, "b": 1000.0, "c": 10.0}
     data = ReportData(runs=[run(c, sigmas[c]) for c in ratios], tidy=tidy(ratios), missing=[], problems=[])
     figures, saved, warnings = [], [], []
     incentive_section(data, lambda fig, *rest: figures.append(fig), saved.append, warnings.append)
     assert len(figures) == 1
     lines = figures[0].axes[0].get_lines()
     labels = {line.get_label() for line in lines if not line.get_label().startswith("_")}
-    assert labels == {"MADPO sigma=1", "MADPO sigma=10", "MADPO sigma=1000"}
+    assert labels == {"MADPO sigma=3", "MADPO sigma=10", "MADPO sigma=1000"}
+    assert list(saved[0].frame["arm"]) == ["MADPO sigma=3", "MADPO sigma=10", "MADPO sigma=1000"]
     table = saved[0].frame.set_index("arm")
-    assert table.loc["MADPO sigma=1", "verdict"].startswith("dominant")
+    assert table.loc["MADPO sigma=3", "verdict"].startswith("dominant")
     assert table.loc["MADPO sigma=1000", "verdict"].startswith("negligible: MADPO equals HAPPO")
     assert table.loc["MADPO sigma=10", "verdict"] == "acts"
     assert np.isclose(table.loc["MADPO sigma=10", "grad ratio (median)"], 0.05 * 1.45)
-    assert len(warnings) == 2 and any("sigma=1 on" in w and "dominant" in w for w in warnings)
+    assert len(warnings) == 2 and any("sigma=3 on" in w and "dominant" in w for w in warnings)
 
 
 def test_verdict_thresholds_and_labels() -> None:

@@ -35,6 +35,18 @@ def _fmt(value: object) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
 
+def arm_order(label: str) -> tuple:
+    """Arms by algorithm, then by their override values as numbers where they are numbers (sigma=3 < 10)."""
+    key: list[tuple[int, float, str]] = []
+    for part in label.split(" "):
+        name, _, value = part.partition("=")
+        try:
+            key.append((0, float(value), name))
+        except ValueError:
+            key.append((1, 0.0, part))
+    return tuple(key)
+
+
 def verdict(median_ratio: float) -> str:
     if not np.isfinite(median_ratio):
         return "n/a"
@@ -72,7 +84,7 @@ def strength_figure(curves: pd.DataFrame, scenarios: list[str]) -> Figure:
     cols = min(len(scenarios), 3)
     rows = -(-len(scenarios) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows + 0.9), squeeze=False)
-    arms = sorted(curves["arm"].unique(), key=figures.label_order)
+    arms = sorted(curves["arm"].unique(), key=arm_order)
     colors = figures.colors_for(arms)
     for ax, scenario in zip(axes.flat, scenarios, strict=False):
         for arm in arms:
@@ -116,7 +128,8 @@ def incentive_section(
         "mean over agents; line: median over the arm's runs per iteration.",
     )
     rows = []
-    for (scenario, arm), group in per_run.groupby(["scenario", "arm"], sort=True):
+    groups = per_run.groupby(["scenario", "arm"], sort=True)
+    for (scenario, arm), group in sorted(groups, key=lambda item: (item[0][0], arm_order(item[0][1]))):
         ratio = float(group[M.INCENTIVE_GRAD_RATIO].median()) if M.INCENTIVE_GRAD_RATIO in group else np.nan
         share = float(group[M.INCENTIVE_SHARE].median()) if M.INCENTIVE_SHARE in group else np.nan
         rows.append(
