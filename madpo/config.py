@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from madpo.envs.catalog import ScenarioError, check_scenario
 from madpo.envs.scenarios import ACTION_MAPS
-from madpo.nets import STD_MODES
+from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
 

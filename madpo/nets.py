@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from madpo.divergence import gaussian_entropy
+from madpo.options import STD_MODES
 
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -46,9 +47,6 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, gain=gain)
     nn.init.zeros_(layer.bias)
     return layer
-
-
-STD_MODES = ("exp", "sigmoid")
 
 
 class GaussianActor(nn.Module):

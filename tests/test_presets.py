@@ -103,3 +103,12 @@ def test_standardised_observations_and_state_have_zero_mean_and_unit_std_per_row
     finally:
         venv.close()
     assert np.array_equal(standardize_rows(np.ones((2, 4))), np.zeros((2, 4)))  # no nan from a constant row
+
+
+def test_reading_a_config_does_not_import_torch() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, madpo.config; madpo.config.compose_config([]); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
