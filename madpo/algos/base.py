@@ -86,6 +86,10 @@ class Stats:
         for key, value in items.items():
             self.values[key].append(float(value))
 
+    def add_for_agent(self, agent: int, items: dict[str, float]) -> None:
+        """Add each value under its name (averaged over agents) and under its per-agent name."""
+        self.add(items | {M.per_agent(key, agent): value for key, value in items.items()})
+
     def means(self) -> dict[str, float]:
         return {key: float(np.mean(vals)) for key, vals in self.values.items()}
 
@@ -119,9 +123,7 @@ def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
     )
 
 
-def incentive_strength(
-    actor: nn.Module, surrogate: Tensor, incentive: Tensor, agent: int
-) -> dict[str, float]:
+def incentive_strength(actor: nn.Module, surrogate: Tensor, incentive: Tensor) -> dict[str, float]:
     """How much an intrinsic term weighs against the surrogate (with its entropy bonus) in one actor loss.
 
     share: |incentive| / (|surrogate| + |incentive|), in [0, 1]. grad_ratio: the norm of the incentive's
@@ -139,12 +141,7 @@ def incentive_strength(
     value_s, value_i = abs(surrogate.item()), abs(incentive.item())
     share = value_i / (value_s + value_i) if value_s + value_i > 0 else 0.0
     ratio = norm_incentive / norm_surrogate if norm_surrogate > 0 else math.inf
-    return {
-        M.INCENTIVE_SHARE: share,
-        M.INCENTIVE_GRAD_RATIO: ratio,
-        M.per_agent(M.INCENTIVE_SHARE, agent): share,
-        M.per_agent(M.INCENTIVE_GRAD_RATIO, agent): ratio,
-    }
+    return {M.INCENTIVE_SHARE: share, M.INCENTIVE_GRAD_RATIO: ratio}
 
 
 def _global_norm(grads: tuple[Tensor | None, ...]) -> float:
@@ -237,7 +234,7 @@ class Algorithm:
                 loss = policy_loss - entropy_coef * entropy
                 extra = self.incentive(agent)
                 if extra is not None and first_step:
-                    stats.add(incentive_strength(actor, loss, extra, agent))
+                    stats.add_for_agent(agent, incentive_strength(actor, loss, extra))
                 if extra is not None:
                     loss = loss - extra
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")

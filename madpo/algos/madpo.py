@@ -80,6 +80,10 @@ def box_bound(low: list[float], high: list[float], sigma: float) -> float:
     return sum((h - lo) ** 2 for lo, h in zip(low, high, strict=True)) / sigma**2
 
 
+def _term_name(term: str) -> str:
+    return "inter-agent" if term == M.DIV_INTER else "intra-agent"
+
+
 @register
 class MADPO(HAPPO):
     name = "madpo"
@@ -223,7 +227,7 @@ class MADPO(HAPPO):
 
     def record(self, term: str, agent: int, value: float) -> None:
         """Log one estimate (mean over agents and per agent); stop a raw-kernel term that runs away."""
-        self.stats.add({term: value, M.per_agent(term, agent): value})
+        self.stats.add_for_agent(agent, {term: value})
         if math.isfinite(value):
             self.first_seen.setdefault((term, agent), (self.iteration, value))
         if self.kind == "cs" and not self.executed and value > self.runaway_factor * self.bound[agent]:
@@ -232,7 +236,7 @@ class MADPO(HAPPO):
     def runaway(self, term: str, agent: int, value: float) -> str:
         """One line: how the term grew, against what actions inside the box can give, and the cure."""
         since, first = self.first_seen[(term, agent)]
-        name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
+        name = _term_name(term)
         means = "" if self.last_means is None else f" (action means up to {self.last_means.abs().max():.3g})"
         return (
             f"the {name} divergence of agent {agent} grew from {first:.3g} at iteration {since} to "
@@ -255,7 +259,7 @@ class MADPO(HAPPO):
         if best is None:
             return None
         _, term, agent, since, first, last = best
-        name = "inter-agent" if term == M.DIV_INTER else "intra-agent"
+        name = _term_name(term)
         return (
             f"the {name} divergence of agent {agent} had grown from {first:.3g} at iteration {since} "
             f"to {last:.3g}"

@@ -73,7 +73,7 @@ class ReleasedMADPO(HAPPO):
         intra = divergence.conditional_cs_divergence(
             self.obs, log_probs, self.obs, earlier_log_probs, self.sigma, state_grams=self.grams_intra
         ) / math.log(2.0)
-        self.record(M.DIV_INTRA, agent, intra.item())
+        self.stats.add_for_agent(agent, {M.DIV_INTRA: intra.item()})
         total = (1.0 - self.lam) * intra
         if self.preceding_log_probs is not None:
             inter = divergence.conditional_cs_divergence(
@@ -84,14 +84,11 @@ class ReleasedMADPO(HAPPO):
                 self.sigma,
                 state_grams=self.grams_inter,
             ) / math.log(2.0)
-            self.record(M.DIV_INTER, agent, inter.item())
+            self.stats.add_for_agent(agent, {M.DIV_INTER: inter.item()})
             total = total + self.lam * inter
         total = self.div_coef * total
         self.stats.add({M.INCENTIVE: total.item()})
         return total
-
-    def record(self, term: str, agent: int, value: float) -> None:
-        self.stats.add({term: value, M.per_agent(term, agent): value})
 
     def update(self, batch: Batch) -> dict[str, float]:
         return super().update(batch) | self.stats.means()
