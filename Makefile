@@ -33,7 +33,7 @@ lint: install  ## Fix lint and formatting in place
 	$(VENV)/bin/ruff check --fix madpo harness tests benchmarks
 	$(VENV)/bin/ruff format madpo harness tests benchmarks
 
-bench-train: install  ## Training-loop env steps/s per algorithm on HalfCheetah-6x1 and Ant-4x2, one core, vs HAPPO
+bench-train: install  ## Training-loop env steps/s per algorithm on four robots, one core, vs HAPPO (and HAPPO plain vs the HARL preset)
 	$(VENV)/bin/python benchmarks/bench_train.py
 
 bench-sweep: install  ## Sweep harness overhead vs a direct train_run (goal < 2 %), 2 workers vs 1 (goal >= 1.8x) (results/bench/sweep.json)

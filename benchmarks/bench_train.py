@@ -3,7 +3,9 @@
     make bench-train            (or: python benchmarks/bench_train.py --iterations 8)
 
 The paper's settings: 20 envs x 200 steps per iteration, 5 PPO epochs, one minibatch. Every algorithm of
-the registry runs on HalfCheetah-6x1 and Ant-4x2 in this one process, pinned to one CPU with one torch
+the registry runs on one scenario of each MA-MuJoCo robot (--scenarios) in this one process (the released
+preset, the same on every robot, on the first only), with HAPPO under preset=plain beside it (the cost of
+the HARL preset's observation standardisation and LayerNorms), pinned to one CPU with one torch
 thread. Iterations of the algorithms are interleaved (round robin) so that load from other processes on
 a shared machine hits them alike; the first iteration of each is a warm-up and is not counted. Wall and
 CPU time per iteration are compared with HAPPO's; so is "pooled" time, the median rollout time over all
@@ -26,8 +28,9 @@ from madpo.algos import registered
 from madpo.config import compose_config
 from madpo.train import build, run_iteration, versions
 
-SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2")
-GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000}
+SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
+GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000, "harl_preset_cost": 1.10}
+PLAIN = "happo/plain"  # HAPPO with preset=plain: the trainer before the HARL defaults
 
 
 def pin_to_one_cpu() -> int | None:
@@ -75,7 +78,10 @@ def bench_scenario(
         }
     # The rollout runs the same code for every algorithm, so its time is pooled over all of them: the
     # "pooled" ratio compares (pooled rollout + own update), which load spikes on one rollout cannot skew.
-    pooled_rollout = statistics.median(t for *_, times in runs.values() for t in times["rollout"])
+    # preset=plain rolls out with other code (raw observations, no LayerNorm): not pooled with the rest
+    pooled_rollout = statistics.median(
+        t for name, (*_, times) in runs.items() if name != PLAIN for t in times["rollout"]
+    )
     for row in out.values():
         row["wall_vs_happo"] = row["iteration_wall_s"] / out["happo"]["iteration_wall_s"]
         row["cpu_vs_happo"] = row["iteration_cpu_s"] / out["happo"]["iteration_cpu_s"]
@@ -89,6 +95,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=8, help="measured iterations per algorithm")
     parser.add_argument("--out", type=Path, default=Path("results/bench/train.json"))
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenarios")
     parser.add_argument(
         "--divergence-samples",
         default="256,1000",
@@ -103,17 +110,22 @@ def main() -> None:
         parser.error(
             f"--divergence-samples must be comma-separated integers, got {args.divergence_samples!r}"
         )
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    if not scenarios:
+        parser.error("--scenarios is empty")
     cpu = pin_to_one_cpu()
     algorithms = ["happo", *[a for a in registered() if a != "happo"]]
     variants = {name: [f"algo={name}"] for name in algorithms}
     variants |= {f"madpo/n={n}": ["algo=madpo", f"algo.divergence_samples={n}"] for n in extra}
+    variants[PLAIN] = ["algo=happo", "preset=plain"]
     print(
         f"bench-train: 20 envs x 200 steps, 5 PPO epochs, torch_threads=1, pinned to cpu {cpu}, "
         f"{args.iterations} measured iterations each (median), load average {os.getloadavg()[0]:.1f}"
     )
     results = {}
-    for scenario in SCENARIOS:
-        results[scenario] = bench_scenario(scenario, variants, args.iterations)
+    for k, scenario in enumerate(scenarios):
+        chosen = {n: o for n, o in variants.items() if k == 0 or n != "madpo_released"}
+        results[scenario] = bench_scenario(scenario, chosen, args.iterations)
         print(f"\n{scenario}")
         print(
             f"  {'algo':<12} {'steps/s':>8} {'(cpu)':>8} {'rollout s':>10} {'update s':>9} "
@@ -128,17 +140,28 @@ def main() -> None:
             )
     checks = {}
     if "madpo" in algorithms:
-        worst = max(results[s]["madpo"]["pooled_vs_happo"] for s in SCENARIOS)
+        worst = max(results[s]["madpo"]["pooled_vs_happo"] for s in scenarios)
         checks["madpo_over_happo_pooled"] = {
             "value": worst,
             "goal": f"<= {GOALS['madpo_over_happo_pooled']}",
             "met": worst <= GOALS["madpo_over_happo_pooled"],
         }
-    hc = results["HalfCheetah-6x1"]["happo"]["steps_per_s_wall"]
-    checks["happo_halfcheetah_steps_per_s"] = {
-        "value": hc,
-        "goal": f">= {GOALS['happo_halfcheetah_steps_per_s']}",
-        "met": hc >= GOALS["happo_halfcheetah_steps_per_s"],
+    if "HalfCheetah-6x1" in results:
+        hc = results["HalfCheetah-6x1"]["happo"]["steps_per_s_wall"]
+        checks["happo_halfcheetah_steps_per_s"] = {
+            "value": hc,
+            "goal": f">= {GOALS['happo_halfcheetah_steps_per_s']}",
+            "met": hc >= GOALS["happo_halfcheetah_steps_per_s"],
+        }
+    # HAPPO (HARL preset) over HAPPO (plain), whole iterations (the preset costs in the rollout too)
+    cost = {s: 1.0 / results[s][PLAIN]["wall_vs_happo"] for s in scenarios}
+    for scenario, ratio in cost.items():
+        cpu_ratio = 1.0 / results[scenario][PLAIN]["cpu_vs_happo"]
+        print(f"{scenario} HAPPO HARL preset / plain: {ratio:.2f} wall, {cpu_ratio:.2f} cpu")
+    checks["harl_preset_cost"] = {
+        "value": max(cost.values()),
+        "goal": f"<= {GOALS['harl_preset_cost']}",
+        "met": max(cost.values()) <= GOALS["harl_preset_cost"],
     }
     print()
     for name, check in checks.items():
