@@ -6,7 +6,7 @@ EXECUTOR ?= local
 WORKERS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help install run test lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence reproduce-fig4 slurm-up slurm-down clean
+.PHONY: help install run test lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset reproduce-fig4 slurm-up slurm-down clean
 
 help:  ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-16s %s\n", $$1, $$2}'
@@ -47,6 +47,9 @@ bench-env: install  ## Env steps/s: raw mj_step, gymnasium-robotics parallel_env
 
 bench-divergence: install  ## Eq. 11 estimate at n = 250..2000 vs the 4000 batch: bias, spread, ms (results/bench/divergence.json)
 	$(VENV)/bin/python benchmarks/bench_divergence.py
+
+bench-released-subset: install  ## The released preset's divergence on 250..2000 samples vs the whole 4000 batch: bias, spread (results/bench/released_subset.json)
+	$(VENV)/bin/python benchmarks/bench_released_subset.py
 
 bench-report: install  ## madpo report --iqm over 250 synthetic MCAP runs x 500 points (goal <= 60 s), rliable side by side
 	$(VENV)/bin/python benchmarks/bench_report.py
