@@ -38,6 +38,11 @@ INCENTIVE = "incentive"  # MADPO: the weighted intrinsic term added to the objec
 # (algos/base.py incentive_strength): |term| / (|surrogate| + |term|), and the norm of its gradient over
 # the surrogate's. The report warns below NEGLIGIBLE_GRAD_RATIO ("MADPO equals HAPPO here") and above
 # DOMINANT_GRAD_RATIO (the incentive, not the reward, steers the policy).
+# MADPO with executed-action kernels: the share of the current policy's samples outside the action box,
+# where the clamped samples give the incentive no gradient (near 1: the incentive is saturated, stuck
+# at its bound rather than negligible).
+OUTSIDE_BOX = "incentive/outside_box"
+SATURATED_OUTSIDE_BOX = 0.5
 INCENTIVE_SHARE = "incentive/share"
 INCENTIVE_GRAD_RATIO = "incentive/grad_ratio"
 NEGLIGIBLE_GRAD_RATIO = 1e-6

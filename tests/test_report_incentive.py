@@ -75,6 +75,9 @@ def test_verdict_thresholds_and_labels() -> None:
     assert verdict(M.NEGLIGIBLE_GRAD_RATIO / 2).startswith("negligible")
     assert verdict(M.DOMINANT_GRAD_RATIO * 2).startswith("dominant")
     assert verdict(0.5) == "acts" and verdict(float("nan")) == "n/a"
+    # a zero gradient, or most samples outside the action box, is saturation, not a negligible incentive
+    assert verdict(0.0).startswith("saturated") and verdict(1e-9, 0.8).startswith("saturated")
+    assert verdict(1e-9, 0.1).startswith("negligible") and verdict(0.5, 0.2) == "acts"
     assert arm_label(run("x", 0.3)) == "MADPO sigma=0.3"
 
 

@@ -87,6 +87,12 @@ def test_a_raw_kernel_run_ends_with_a_one_line_diagnosis_not_a_nan(
     assert summary["iterations"] == 60
     bound = box_bound([-1.0, -1.0], [1.0, 1.0], 0.3)
     assert max(r.get("div/inter", 0.0) for r in sink.records["iteration"]) <= bound * (1 + 1e-5)
+    outside = [r["incentive/outside_box"] for r in sink.records["iteration"] if "incentive/outside_box" in r]
+    assert (
+        outside
+        and all(0.0 <= v <= 1.0 for v in outside)
+        and "incentive/outside_box/agent1" in sink.records["iteration"][-1]
+    )
 
 
 def test_a_nan_loss_names_the_term_that_grew_most_beside_it() -> None:

@@ -47,9 +47,16 @@ def arm_order(label: str) -> tuple:
     return tuple(key)
 
 
-def verdict(median_ratio: float) -> str:
+def verdict(median_ratio: float, median_outside: float = float("nan")) -> str:
+    """What an arm's incentive does, from its median gradient ratio and share of samples outside the box.
+
+    A gradient of exactly zero (logs written before incentive/outside_box existed) or most samples outside
+    the action box is saturation: the clamped samples carry no gradient, whatever the term's size.
+    """
     if not np.isfinite(median_ratio):
         return "n/a"
+    if median_ratio == 0.0 or median_outside >= M.SATURATED_OUTSIDE_BOX:
+        return "saturated: its samples lie outside the action box, where it has no gradient"
     if median_ratio < M.NEGLIGIBLE_GRAD_RATIO:
         return "negligible: MADPO equals HAPPO here"
     if median_ratio > M.DOMINANT_GRAD_RATIO:
@@ -60,7 +67,7 @@ def verdict(median_ratio: float) -> str:
 def strength_frames(data: ReportData) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(per step: scenario, arm, step, median grad ratio over runs), (per run: its medians over the run)."""
     tidy = data.tidy
-    wanted = tidy[tidy["metric"].isin([M.INCENTIVE_GRAD_RATIO, M.INCENTIVE_SHARE])]
+    wanted = tidy[tidy["metric"].isin([M.INCENTIVE_GRAD_RATIO, M.INCENTIVE_SHARE, M.OUTSIDE_BOX])]
     if wanted.empty:
         return pd.DataFrame(), pd.DataFrame()
     arms = {(r.sweep, r.cell): arm_label(r) for r in data.runs}
@@ -132,6 +139,8 @@ def incentive_section(
     for (scenario, arm), group in sorted(groups, key=lambda item: (item[0][0], arm_order(item[0][1]))):
         ratio = float(group[M.INCENTIVE_GRAD_RATIO].median()) if M.INCENTIVE_GRAD_RATIO in group else np.nan
         share = float(group[M.INCENTIVE_SHARE].median()) if M.INCENTIVE_SHARE in group else np.nan
+        outside = float(group[M.OUTSIDE_BOX].median()) if M.OUTSIDE_BOX in group else np.nan
+        said = verdict(ratio, outside)
         rows.append(
             {
                 "scenario": scenario,
@@ -139,19 +148,21 @@ def incentive_section(
                 "runs": len(group),
                 "grad ratio (median)": ratio,
                 "loss share (median)": share,
-                "verdict": verdict(ratio),
+                "outside the box (median)": outside,
+                "verdict": said,
             }
         )
-        if verdict(ratio) not in ("acts", "n/a"):
-            warn(f"{arm} on {scenario}: incentive {verdict(ratio)} (median gradient ratio {ratio:.3g})")
+        if said not in ("acts", "n/a"):
+            warn(f"{arm} on {scenario}: incentive {said} (median gradient ratio {ratio:.3g})")
     save_table(
         tables.Table(
             STEM,
             TITLE,
             "Per run: the median over its iterations of the incentive's gradient ratio and of its share "
-            "|incentive| / (|surrogate| + |incentive|) of the actor loss; per arm and scenario: the median "
-            f"over runs. Negligible below {M.NEGLIGIBLE_GRAD_RATIO:g}, dominant above "
-            f"{M.DOMINANT_GRAD_RATIO:g}.",
+            "|incentive| / (|surrogate| + |incentive|) of the actor loss, and of the share of its samples "
+            "outside the action box; per arm and scenario: the median over runs. Negligible below "
+            f"{M.NEGLIGIBLE_GRAD_RATIO:g}, dominant above {M.DOMINANT_GRAD_RATIO:g}, saturated with a zero "
+            f"gradient or at least {M.SATURATED_OUTSIDE_BOX:.0%} of the samples outside the box.",
             pd.DataFrame(rows),
         )
     )

@@ -36,7 +36,8 @@ maximised, with D the conditional Cauchy-Schwarz estimator of Eq. 11 (madpo/dive
   that grew most named beside it.
 - Logged per iteration and per agent (metrics.per_agent): the inter and intra estimates, and on each
   agent's first gradient step the incentive's share of the actor loss and its gradient-norm ratio to
-  the surrogate (algos/base.py incentive_strength).
+  the surrogate (algos/base.py incentive_strength); with executed kernels also the share of the current
+  policy's samples outside the box (near 1 the incentive is saturated: at its bound, with no gradient).
 - The authors' released code is a separate algorithm: algo=madpo_released (madpo_released.py).
 """
 
@@ -204,7 +205,12 @@ class MADPO(HAPPO):
         else:  # cs: reparameterised samples of the current policy at this iteration's states
             mean = self.current_mean(agent)
             noise = torch.randn(mean.shape, generator=self.generator)
-            actions = self.kernel_view(agent, mean + torch.exp(actor.log_std) * noise)
+            sampled = mean + torch.exp(actor.log_std) * noise
+            actions = self.kernel_view(agent, sampled)
+            if self.executed:  # samples outside the box give the incentive no gradient
+                low, high = self.act_low[agent], self.act_high[agent]
+                outside = ((sampled < low) | (sampled > high)).float().mean().item()
+                self.stats.add_for_agent(agent, {M.OUTSIDE_BOX: outside})
             sides = []  # both terms in one estimator call: they share the current policy's own kernel term
             if self.preceding_actions is not None:
                 sides.append((cur.state, self.preceding_actions, self.grams_inter_agent))
