@@ -55,7 +55,28 @@ def tidy(runs: dict[str, float]) -> pd.DataFrame:
 def test_each_arm_gets_a_line_a_verdict_and_extremes_a_warning() -> None:
     ratios = {"b": 1e-9, "a": 3.0, "c": 0.05}
     sigmas = {"a": 3.0, "b": 1000.0, "c": 10.0}
-    data = ReportData(runs=[run(c, sigmas[c]) for c in ratios], tidy=tidy(ratios), missing=[], problems=[])
+    episodes = pd.DataFrame(
+        [
+            (
+                "map",
+                "a",
+                "madpo",
+                "HalfCheetah-6x1",
+                1,
+                "{}",
+                "episode",
+                it,
+                4000 * (it + 1),
+                0.0,
+                "episode/return",
+                it,
+            )
+            for it in range(10)
+        ],
+        columns=list(TIDY_COLUMNS),
+    )
+    frame = pd.concat([tidy(ratios), episodes], ignore_index=True)
+    data = ReportData(runs=[run(c, sigmas[c]) for c in ratios], tidy=frame, missing=[], problems=[])
     figures, saved, warnings = [], [], []
     incentive_section(data, lambda fig, *rest: figures.append(fig), saved.append, warnings.append)
     assert len(figures) == 1
@@ -67,6 +88,9 @@ def test_each_arm_gets_a_line_a_verdict_and_extremes_a_warning() -> None:
     assert table.loc["MADPO sigma=3", "verdict"].startswith("dominant")
     assert table.loc["MADPO sigma=1000", "verdict"].startswith("negligible: MADPO equals HAPPO")
     assert table.loc["MADPO sigma=10", "verdict"] == "acts"
+    # final return: the mean over the run's last 10 % of steps (36000 and 40000: returns 8 and 9)
+    assert table.loc["MADPO sigma=3", "final return (median)"] == 8.5
+    assert np.isnan(table.loc["MADPO sigma=10", "final return (median)"])
     assert np.isclose(table.loc["MADPO sigma=10", "grad ratio (median)"], 0.05 * 1.45)
     assert len(warnings) == 2 and any("sigma=3 on" in w and "dominant" in w for w in warnings)
 

@@ -19,6 +19,9 @@ from harness.report import figures, tables
 from harness.report.load import ReportData, RunRecord
 from madpo import metrics as M
 
+EPISODE_RETURN = "episode/return"  # the tidy table's name of the episode topic's return
+FINAL_WINDOW = 0.1  # as the report's final scores: the last 10 % of a run's steps
+
 STEM = "incentive_strength"
 TITLE = "Incentive strength"
 
@@ -87,6 +90,19 @@ def strength_frames(data: ReportData) -> tuple[pd.DataFrame, pd.DataFrame]:
     return curves, per_run
 
 
+def final_returns(data: ReportData, window: float = FINAL_WINDOW) -> dict[tuple[str, str], float]:
+    """(scenario, arm) -> median over runs of the mean episode return over a run's last `window` of steps."""
+    tidy = data.tidy
+    episodes = tidy[tidy["metric"].astype(str) == EPISODE_RETURN]
+    arms = {(r.sweep, r.cell): (r.scenario, arm_label(r)) for r in data.runs}
+    finals: dict[tuple[str, str], list[float]] = {}
+    for (sweep, cell), run in episodes.groupby(["sweep", "cell"], observed=True):
+        last = run[run["step"] >= (1.0 - window) * run["step"].max()]
+        if (sweep, cell) in arms and not last.empty:
+            finals.setdefault(arms[sweep, cell], []).append(float(last["value"].mean()))
+    return {key: float(np.median(values)) for key, values in finals.items()}
+
+
 def strength_figure(curves: pd.DataFrame, scenarios: list[str]) -> Figure:
     cols = min(len(scenarios), 3)
     rows = -(-len(scenarios) // cols)
@@ -134,6 +150,7 @@ def incentive_section(
         "both with respect to the actor's parameters on each agent's first gradient step of an iteration, "
         "mean over agents; line: median over the arm's runs per iteration.",
     )
+    finals = final_returns(data)
     rows = []
     groups = per_run.groupby(["scenario", "arm"], sort=True)
     for (scenario, arm), group in sorted(groups, key=lambda item: (item[0][0], arm_order(item[0][1]))):
@@ -149,6 +166,8 @@ def incentive_section(
                 "grad ratio (median)": ratio,
                 "loss share (median)": share,
                 "outside the box (median)": outside,
+                "final return (median)": finals.get((scenario, arm), np.nan),
+                "HAPPO final return (median)": finals.get((scenario, "HAPPO"), np.nan),
                 "verdict": said,
             }
         )
@@ -162,7 +181,9 @@ def incentive_section(
             "|incentive| / (|surrogate| + |incentive|) of the actor loss, and of the share of its samples "
             "outside the action box; per arm and scenario: the median over runs. Negligible below "
             f"{M.NEGLIGIBLE_GRAD_RATIO:g}, dominant above {M.DOMINANT_GRAD_RATIO:g}, saturated with a zero "
-            f"gradient or at least {M.SATURATED_OUTSIDE_BOX:.0%} of the samples outside the box.",
+            f"gradient or at least {M.SATURATED_OUTSIDE_BOX:.0%} of the samples outside the box. Final "
+            f"return: a run's mean episode return over its last {FINAL_WINDOW:.0%} of steps, median over "
+            "runs; HAPPO's from the HAPPO runs without overrides on the same scenario.",
             pd.DataFrame(rows),
         )
     )
