@@ -123,25 +123,37 @@ def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
     )
 
 
-def incentive_strength(actor: nn.Module, surrogate: Tensor, incentive: Tensor) -> dict[str, float]:
+def incentive_strength(
+    actor: nn.Module, surrogate: Tensor, incentive: Tensor, surrogate_grads: tuple[Tensor | None, ...]
+) -> dict[str, float]:
     """How much an intrinsic term weighs against the surrogate (with its entropy bonus) in one actor loss.
 
     share: |incentive| / (|surrogate| + |incentive|), in [0, 1]. grad_ratio: the norm of the incentive's
     gradient over the surrogate's, both with respect to the actor's parameters (before clipping): above 1
-    the incentive moves the policy more than the reward does; near 0 it does nothing. Costs one extra
-    backward pass of each term, so the update calls it on an agent's first gradient step only.
+    the incentive moves the policy more than the reward does; near 0 it does nothing. Called right after
+    the backward pass of (surrogate - incentive), with `surrogate_grads` taken before it (one extra
+    backward pass, so the update measures on an agent's first gradient step only): the incentive's
+    gradient is their difference.
     """
-    params = [p for p in actor.parameters() if p.requires_grad]
-    grads_surrogate = torch.autograd.grad(surrogate, params, retain_graph=True, allow_unused=True)
-    norm_surrogate = _global_norm(grads_surrogate)
-    norm_incentive = 0.0  # a term without a gradient (no fixed policy to compare with yet) moves nothing
-    if incentive.requires_grad:
-        grads = torch.autograd.grad(incentive, params, retain_graph=True, allow_unused=True)
-        norm_incentive = _global_norm(grads)
+    norm_surrogate = _global_norm(surrogate_grads)
+    incentive_grads = tuple(
+        None if g is None or p.grad is None else g - p.grad
+        for p, g in zip(_trainable(actor), surrogate_grads, strict=True)
+    )
+    norm_incentive = _global_norm(incentive_grads)
     value_s, value_i = abs(surrogate.item()), abs(incentive.item())
     share = value_i / (value_s + value_i) if value_s + value_i > 0 else 0.0
     ratio = norm_incentive / norm_surrogate if norm_surrogate > 0 else math.inf
     return {M.INCENTIVE_SHARE: share, M.INCENTIVE_GRAD_RATIO: ratio}
+
+
+def gradients(actor: nn.Module, value: Tensor) -> tuple[Tensor | None, ...]:
+    """d value / d parameters of the actor, keeping the graph for the backward pass that follows."""
+    return torch.autograd.grad(value, _trainable(actor), retain_graph=True, allow_unused=True)
+
+
+def _trainable(actor: nn.Module) -> list[nn.Parameter]:
+    return [p for p in actor.parameters() if p.requires_grad]
 
 
 def _global_norm(grads: tuple[Tensor | None, ...]) -> float:
@@ -233,13 +245,16 @@ class Algorithm:
                 entropy = actor.entropy()
                 loss = policy_loss - entropy_coef * entropy
                 extra = self.incentive(agent)
-                if extra is not None and first_step:
-                    stats.add_for_agent(agent, incentive_strength(actor, loss, extra))
+                measure = extra is not None and first_step  # the incentive's weight, once per agent
+                if measure:
+                    surrogate, surrogate_grads = loss, gradients(actor, loss)
                 if extra is not None:
                     loss = loss - extra
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
+                if measure:
+                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, extra, surrogate_grads))
                 grad_norm = nn.utils.clip_grad_norm_(actor.parameters(), train.max_grad_norm)
                 check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
                 optim.step()
