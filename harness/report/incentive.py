@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from harness.report import figures, tables
+from harness.report import tables
 from harness.report.load import ReportData, RunRecord
 from madpo import metrics as M
 
@@ -108,7 +108,9 @@ def strength_figure(curves: pd.DataFrame, scenarios: list[str]) -> Figure:
     rows = -(-len(scenarios) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.4 * rows + 0.9), squeeze=False)
     arms = sorted(curves["arm"].unique(), key=arm_order)
-    colors = figures.colors_for(arms)
+    # arms of one algorithm differ by a value (sigma=0.3 ... 1000): one sequential colour map, in order
+    cmap = plt.get_cmap("viridis")
+    colors = {arm: cmap(k / max(len(arms) - 1, 1) * 0.9) for k, arm in enumerate(arms)}
     for ax, scenario in zip(axes.flat, scenarios, strict=False):
         for arm in arms:
             line = curves[(curves["scenario"] == scenario) & (curves["arm"] == arm)]
