@@ -5,7 +5,7 @@
 # one core.
 name: released
 budget: short
-algorithms: [happo, madpo_released]
+algorithms: [madpo_released, happo]
 scenarios: [HalfCheetah-6x1]
 seeds: 3
 overrides:
