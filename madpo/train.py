@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import math
-import os
 import platform
 import random
 import time
@@ -22,7 +21,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from madpo import envs
+from madpo import checkpoint, envs
 from madpo import metrics as M
 from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
 from madpo.algos.base import Diverged
@@ -32,7 +31,7 @@ from madpo.nets import StackedActors, gaussian_log_prob
 from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MetricSink
 
 CHECKPOINT = "checkpoint.pt"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: digest header, weights-only body (madpo.checkpoint)
 # Config groups that may change between attempts of one run (extend the budget, log more often).
 RESUMABLE_CHANGES = ("budget", "log")
 
@@ -161,26 +160,14 @@ def run_identity(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml({k: v for k, v in data.items() if k not in RESUMABLE_CHANGES}, sort_keys=True)
 
 
-def _save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save(payload, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)  # atomic: a kill leaves either the old checkpoint or the new one
-
-
 def _load_checkpoint(path: Path, cfg: DictConfig) -> dict[str, Any]:
     try:
-        payload = torch.load(path, weights_only=False)  # our own file: holds RNG and env states
-    except Exception as exc:
-        raise TrainingError(
-            f"{path}: cannot read the checkpoint ({' '.join(str(exc).split())[:200]}); "
-            "move it away to start the run over"
-        ) from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        payload = checkpoint.load(path)
+    except checkpoint.CheckpointError as exc:
+        raise TrainingError(str(exc)) from None
+    if payload.get("format") != CHECKPOINT_FORMAT:
         raise TrainingError(f"{path}: not a madpo checkpoint of format {CHECKPOINT_FORMAT}")
-    if payload["identity"] != run_identity(cfg):
+    if payload.get("identity") != run_identity(cfg):
         raise TrainingError(
             f"{path}: written by a run with a different config (only budget.* and log.* may change on "
             "resume); use another run directory"
@@ -321,7 +308,7 @@ def _loop(
         sink.write(TOPIC_ITERATION, record)
         sink.flush()
         if (iteration + 1) % cfg.log.checkpoint_every == 0 or iteration + 1 == n_iterations:
-            _save_checkpoint(
+            checkpoint.save(
                 run_dir / CHECKPOINT,
                 {
                     "format": CHECKPOINT_FORMAT,

@@ -12,6 +12,7 @@ from test_happo import SPEC
 from test_hatrpo import on_policy_agent_batch
 
 import madpo.envs
+from madpo import checkpoint
 from madpo import metrics as M
 from madpo.algos import make_algorithm, registered
 from madpo.algos.hatrpo import TRUST_ACCEPTED
@@ -162,7 +163,7 @@ def test_every_algorithm_trains_two_iterations_with_layer_norm(
     records = sink.records[TOPIC_ITERATION]
     assert [r[M.ITERATION] for r in records] == [0, 1]
     assert all(math.isfinite(r[M.LOSS_POLICY]) and math.isfinite(r[M.LOSS_VALUE]) for r in records)
-    state = torch.load(tmp_path / CHECKPOINT, weights_only=False)["algo"]
+    state = checkpoint.load(tmp_path / CHECKPOINT)["algo"]
     # the critic's input LayerNorm (net.0) has been trained away from its unit init
     critic_norm = state["critic"]["net.0.weight"]
     assert critic_norm.shape == (FakeVecEnv.state_dim,) and not torch.equal(

@@ -10,11 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 from fake_vec_env import make_fake_vec_env
 
 import madpo.envs
 from harness.runlog import read_run
+from madpo import checkpoint
 from madpo import metrics as M
 from madpo.config import compose_config
 from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MemorySink
@@ -59,7 +59,7 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(algo: str, tmp_path: P
     sink = MemorySink()
     with pytest.raises(Crash):
         train_run(cfg, tmp_path / "broken", sink, on_progress=crash_after_iteration_4)
-    assert torch.load(tmp_path / "broken" / CHECKPOINT, weights_only=False)["next_iteration"] == 4
+    assert checkpoint.load(tmp_path / "broken" / CHECKPOINT)["next_iteration"] == 4
     summary = train_run(cfg, tmp_path / "broken", sink)
     assert summary["resumed_from"] == 4
     assert [r[M.ITERATION] for r in sink.records[TOPIC_ITERATION]] == list(range(6))
@@ -90,7 +90,7 @@ def test_resume_with_a_different_config_is_refused(tmp_path: Path, fake_env: Non
 
 def test_a_damaged_checkpoint_is_a_clear_error_and_is_kept(tmp_path: Path, fake_env: None) -> None:
     (tmp_path / CHECKPOINT).write_bytes(b"not a checkpoint")
-    with pytest.raises(TrainingError, match=r"checkpoint\.pt: cannot read the checkpoint"):
+    with pytest.raises(TrainingError, match=r"checkpoint\.pt: not a madpo checkpoint with a digest"):
         train_run(compose_config(["algo=happo", *TINY]), tmp_path, MemorySink())
     assert (tmp_path / CHECKPOINT).read_bytes() == b"not a checkpoint"
 
@@ -108,8 +108,8 @@ def _madpo_train(run_dir: Path, overrides: list[str]) -> subprocess.Popen:
 
 def _next_iteration(run_dir: Path) -> int:
     try:
-        return torch.load(run_dir / CHECKPOINT, weights_only=False)["next_iteration"]
-    except (FileNotFoundError, EOFError, RuntimeError):
+        return checkpoint.load(run_dir / CHECKPOINT)["next_iteration"]
+    except checkpoint.CheckpointError:
         return 0
 
 
