@@ -7,13 +7,15 @@ tests, so every path gets the same defaults and the same one-line errors for bad
 from __future__ import annotations
 
 import difflib
+import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from madpo.envs.catalog import ScenarioError, check_scenario
 from madpo.envs.scenarios import ACTION_MAPS
@@ -25,6 +27,7 @@ ORDERS = ("random", "default", "specialization")
 INCENTIVES = ("cs", "kl", "entropy", "none")
 KERNEL_ACTIONS = ("executed", "raw")  # MADPO: what its action kernels compare
 OBS_MODES = ("global", "local")
+ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
 
 
 class ConfigError(ValueError):
@@ -68,6 +71,24 @@ def _check_choices(overrides: list[str]) -> None:
     preset = _group_choice(overrides, "preset")
     if preset is not None and preset not in presets():
         raise ConfigError(f"unknown preset {preset!r}; valid presets: {', '.join(presets())}")
+
+
+def _check_override_syntax(overrides: list[str]) -> None:
+    """Only `key=value`: Hydra's `~key` would delete a key the trainer needs, `+key=value` add one it ignores."""
+    for item in overrides:
+        if not isinstance(item, str):
+            raise ConfigError(f"override {item!r}: must be a string key=value")
+        if item.startswith("~"):
+            raise ConfigError(
+                f"override {item!r}: deleting a config key (~) is not supported; set it to a value"
+            )
+        if item.startswith("+"):
+            raise ConfigError(
+                f"override {item!r}: adding a config key (+) is not supported; "
+                "only keys of the config tree can be set (key=value)"
+            )
+        if "=" not in item:
+            raise ConfigError(f"override {item!r}: must be key=value")
 
 
 def _one_line(exc: Exception) -> str:
@@ -114,6 +135,7 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     Returns a read-only, fully resolved DictConfig. Raises ConfigError for any bad input.
     """
     overrides = list(overrides)
+    _check_override_syntax(overrides)
     _check_choices(overrides)
     GlobalHydra.instance().clear()
     try:
@@ -139,35 +161,133 @@ def _require(cond: bool, key: str, value: Any, what: str) -> None:
         raise ConfigError(f"{key}={value!r}: {what}")
 
 
+@dataclass(frozen=True)
+class Bound:
+    """The type and range a numeric config key must have; `what` is the message when it does not."""
+
+    integer: bool
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False  # low itself is excluded
+    open_high: bool = False
+
+    def admits(self, value: Any) -> bool:
+        if isinstance(value, bool) or not isinstance(value, int if self.integer else (int, float)):
+            return False
+        if not math.isfinite(value):
+            return False
+        if self.low is not None and (value <= self.low if self.open_low else value < self.low):
+            return False
+        return self.high is None or (value < self.high if self.open_high else value <= self.high)
+
+    @property
+    def what(self) -> str:
+        kind = "an integer" if self.integer else "a finite number"
+        if self.low is not None and self.high is not None:
+            left, right = "(" if self.open_low else "[", ")" if self.open_high else "]"
+            return f"must be {kind} in {left}{_num(self.low)}, {_num(self.high)}{right}"
+        if self.low is not None:
+            return f"must be {kind} {'>' if self.open_low else '>='} {_num(self.low)}"
+        return f"must be {kind}"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else str(x)
+
+
+COUNT = Bound(integer=True, low=1)
+POSITIVE = Bound(integer=False, low=0, open_low=True)
+NONNEGATIVE = Bound(integer=False, low=0)
+UNIT = Bound(integer=False, low=0, high=1)
+OPEN_UNIT = Bound(integer=False, low=0, high=1, open_low=True, open_high=True)
+SEED = Bound(integer=True, low=0, high=2**32 - 1)  # what NumPy's and MuJoCo's seeding accept
+
+# Every numeric key of every composed config, with its type and range. validate() refuses a numeric key
+# that is missing here (tests compose every algorithm x scenario x preset), so a new key cannot slip
+# through unchecked. Sizes and counts are >= 1; rates, widths and times are finite and > 0 or >= 0.
+BOUNDS: dict[str, Bound] = {
+    "seed": SEED,
+    "torch_threads": COUNT,
+    "budget.total_steps": COUNT,
+    "budget.checkpoint_every": COUNT,
+    "log.checkpoint_every": COUNT,
+    "log.flush_seconds": NONNEGATIVE,
+    **{f"{group}.{key}": COUNT for group in ("train", "env") for key in ("n_envs", "rollout_steps")},
+    **{
+        f"train.{key}": COUNT
+        for key in ("ppo_epochs", "num_minibatches", "critic_epochs", "critic_num_minibatches")
+    },
+    **{f"{group}.{key}": POSITIVE for group in ("train", "env") for key in ("actor_lr", "critic_lr", "clip")},
+    **{
+        f"train.{key}": POSITIVE
+        for key in (
+            "max_grad_norm",
+            "huber_delta",
+            "opti_eps",
+            "final_gain",
+            "init_std",
+            "std_x_coef",
+            "std_y_coef",
+        )
+    },
+    "train.gamma": UNIT,
+    "train.gae_lambda": UNIT,
+    "env.max_episode_steps": COUNT,
+    "env.paper_steps": COUNT,
+    "env.agent_obsk": Bound(integer=True, low=0),
+    "env.lam": UNIT,
+    "env.sigma": POSITIVE,
+    "algo.lam": UNIT,
+    "algo.sigma": POSITIVE,
+    "algo.entropy_coef": NONNEGATIVE,
+    "algo.div_coef": POSITIVE,
+    "algo.runaway_factor": POSITIVE,
+    "algo.divergence_samples": Bound(integer=True, low=2),  # a kernel estimate needs two samples
+    "algo.kl_threshold": POSITIVE,
+    "algo.cg_damping": POSITIVE,
+    "algo.trace_clip": POSITIVE,
+    "algo.cg_iters": COUNT,
+    "algo.line_search_steps": COUNT,
+    "algo.line_search_accept_ratio": UNIT,
+    "algo.adaptive_clip_weight": UNIT,
+    "algo.backtrack_coef": OPEN_UNIT,
+    "algo.preceding_clip_ratio": OPEN_UNIT,
+}
+LAYER_SIZES = ("train.hidden", "env.hidden")  # lists of layer widths: non-empty, each a count
+
+
+def _leaves(node: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    found: list[tuple[str, Any]] = []
+    for key, value in node.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, DictConfig):
+            found += _leaves(value, path + ".")
+        else:
+            found.append((path, value))
+    return found
+
+
 def validate(cfg: DictConfig) -> None:
-    """Check value ranges and types that Hydra's composition cannot."""
+    """Check value ranges and types that Hydra's composition cannot; every numeric key has a Bound."""
+    for key, value in _leaves(cfg):
+        bound = BOUNDS.get(key)
+        if bound is not None:
+            _require(bound.admits(value), key, value, bound.what)
+        elif key in LAYER_SIZES:
+            sizes = list(value) if isinstance(value, ListConfig) else None
+            ok = bool(sizes) and all(COUNT.admits(size) for size in sizes)
+            _require(
+                ok, key, sizes if sizes is not None else value, "must be a non-empty list of integers >= 1"
+            )
+        elif _is_number(value):
+            raise ConfigError(
+                f"{key}={value!r}: no range is declared for this numeric key (madpo.config.BOUNDS)"
+            )
     algo = cfg.algo
     _require(algo.name in algorithms(), "algo.name", algo.name, f"must be one of {', '.join(algorithms())}")
     if "order" in algo:
         orders = (*ORDERS, "semi_greedy") if algo.name == "a2po" else ORDERS
         _require(algo.order in orders, "algo.order", algo.order, f"must be one of {', '.join(orders)}")
-    # HATRPO / A2PO step sizes and counts (present only in those algorithms' configs)
-    for key in ("kl_threshold", "cg_damping", "trace_clip"):
-        if key in algo:
-            _require(_is_number(algo[key]) and algo[key] > 0, f"algo.{key}", algo[key], "must be > 0")
-    for key in ("cg_iters", "line_search_steps"):
-        if key in algo:
-            value = algo[key]
-            _require(isinstance(value, int) and value > 0, f"algo.{key}", value, "must be a positive integer")
-    for key in ("line_search_accept_ratio", "adaptive_clip_weight"):
-        if key in algo:
-            _require(
-                _is_number(algo[key]) and 0 <= algo[key] <= 1, f"algo.{key}", algo[key], "must be in [0, 1]"
-            )
-    for key in ("backtrack_coef", "preceding_clip_ratio"):
-        if key in algo:
-            _require(
-                _is_number(algo[key]) and 0 < algo[key] < 1, f"algo.{key}", algo[key], "must be in (0, 1)"
-            )
-    if "lam" in algo:
-        _require(_is_number(algo.lam) and 0.0 <= algo.lam <= 1.0, "algo.lam", algo.lam, "must be in [0, 1]")
-    if "sigma" in algo:
-        _require(_is_number(algo.sigma) and algo.sigma > 0, "algo.sigma", algo.sigma, "must be > 0")
     if "kernel_actions" in algo:
         choices = ", ".join(KERNEL_ACTIONS)
         _require(
@@ -175,15 +295,6 @@ def validate(cfg: DictConfig) -> None:
             "algo.kernel_actions",
             algo.kernel_actions,
             f"must be one of {choices}",
-        )
-    for key in ("div_coef", "runaway_factor"):
-        if key in algo:
-            _require(_is_number(algo[key]) and algo[key] > 0, f"algo.{key}", algo[key], "must be > 0")
-    if "divergence_samples" in algo:
-        value = algo.divergence_samples
-        ok = isinstance(value, int) and not isinstance(value, bool) and value >= 2
-        _require(
-            ok, "algo.divergence_samples", value, "must be an integer >= 2 (a kernel estimate needs two)"
         )
     if "incentive" in algo:
         _require(
@@ -202,35 +313,12 @@ def validate(cfg: DictConfig) -> None:
         cfg.env.obs_mode,
         f"must be one of {', '.join(OBS_MODES)}",
     )
-    for key in (
-        "n_envs",
-        "rollout_steps",
-        "ppo_epochs",
-        "num_minibatches",
-        "critic_epochs",
-        "critic_num_minibatches",
-    ):
-        value = cfg.train[key]
-        _require(isinstance(value, int) and value > 0, f"train.{key}", value, "must be a positive integer")
-    for key in ("actor_lr", "critic_lr", "clip", "max_grad_norm", "init_std", "std_x_coef", "std_y_coef"):
-        value = cfg.train[key]
-        _require(_is_number(value) and value > 0, f"train.{key}", value, "must be a positive number")
-    for key in ("layer_norm", "obs_standardize"):
+    for key in ("layer_norm", "obs_standardize", "value_norm"):
         value = cfg.train[key]
         _require(isinstance(value, bool), f"train.{key}", value, "must be true or false")
-    for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS)):
+    for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS), ("activation", ACTIVATIONS)):
         value = cfg.train[key]
         _require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
-    for key in ("gamma", "gae_lambda"):
-        value = cfg.train[key]
-        _require(_is_number(value) and 0.0 <= value <= 1.0, f"train.{key}", value, "must be in [0, 1]")
-    _require(
-        isinstance(cfg.budget.total_steps, int) and cfg.budget.total_steps > 0,
-        "budget.total_steps",
-        cfg.budget.total_steps,
-        "must be a positive integer",
-    )
-    _require(isinstance(cfg.seed, int), "seed", cfg.seed, "must be an integer")
 
 
 def _is_number(value: Any) -> bool:

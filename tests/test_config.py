@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
+from omegaconf import OmegaConf
 
-from madpo.config import ConfigError, algorithms, compose_config
-from madpo.envs.catalog import ISAAC_DEXHANDS_SCENARIOS, MAMUJOCO_SCENARIOS
+from madpo.config import BOUNDS, ConfigError, algorithms, compose_config, presets
+from madpo.envs.catalog import ISAAC_DEXHANDS_SCENARIOS, MAMUJOCO_SCENARIOS, runnable_scenarios
 
 # Paper Table 2: hidden, actor lr, critic lr, clip, lambda, sigma.
 TABLE_2 = {
@@ -64,10 +65,10 @@ def test_resolved_config_is_read_only() -> None:
 @pytest.mark.parametrize(
     ("overrides", "expected"),
     [
-        (["algo=madpo", "algo.lam=1.5"], "algo.lam=1.5: must be in [0, 1]"),
-        (["algo=madpo", "algo.lam=-0.1"], "algo.lam=-0.1: must be in [0, 1]"),
-        (["algo=madpo", "algo.sigma=0"], "algo.sigma=0: must be > 0"),
-        (["algo=madpo", "algo.sigma=-5"], "algo.sigma=-5: must be > 0"),
+        (["algo=madpo", "algo.lam=1.5"], "algo.lam=1.5: must be a finite number in [0, 1]"),
+        (["algo=madpo", "algo.lam=-0.1"], "algo.lam=-0.1: must be a finite number in [0, 1]"),
+        (["algo=madpo", "algo.sigma=0"], "algo.sigma=0: must be a finite number > 0"),
+        (["algo=madpo", "algo.sigma=-5"], "algo.sigma=-5: must be a finite number > 0"),
         (["algo=madpo", "algo.incentive=foo"], "algo.incentive='foo': must be one of"),
         (["algo=happo", "algo.order=backwards"], "algo.order='backwards': must be one of"),
         (["algo=nope"], "unknown algorithm 'nope'; valid algorithms: a2po, happo"),
@@ -75,10 +76,26 @@ def test_resolved_config_is_read_only() -> None:
         (["budget=huge"], "unknown budget 'huge'"),
         (["algo=madpo", "algo.lamm=0.2"], "unknown config key 'algo.lamm'"),
         (["train.gama=0.9"], "did you mean train.gamma"),
-        (["train.n_envs=abc"], "train.n_envs='abc': must be a positive integer"),
-        (["train.gamma=1.5"], "train.gamma=1.5: must be in [0, 1]"),
+        (["train.n_envs=abc"], "train.n_envs='abc': must be an integer >= 1"),
+        (["train.gamma=1.5"], "train.gamma=1.5: must be a finite number in [0, 1]"),
         (["env.obs_mode=partial"], "env.obs_mode='partial': must be one of global, local"),
-        (["seed"], "bad override"),
+        (["seed"], "override 'seed': must be key=value"),
+        # issue 10: values that passed validation and then failed at run time
+        (["seed=-5"], "seed=-5: must be an integer in [0, 4294967295]"),
+        (["seed=12345678901234567890"], "seed=12345678901234567890: must be an integer in [0, 4294967295]"),
+        (["train.actor_lr=inf"], "train.actor_lr=inf: must be a finite number > 0"),
+        (["train.opti_eps=nan"], "train.opti_eps=nan: must be a finite number > 0"),
+        (["train.huber_delta=nan"], "train.huber_delta=nan: must be a finite number > 0"),
+        (["train.huber_delta=-1"], "train.huber_delta=-1: must be a finite number > 0"),
+        (["log.flush_seconds=nan"], "log.flush_seconds=nan: must be a finite number >= 0"),
+        (["log.flush_seconds=-1"], "log.flush_seconds=-1: must be a finite number >= 0"),
+        (["log.checkpoint_every=0"], "log.checkpoint_every=0: must be an integer >= 1"),
+        (["train.hidden=[]"], "train.hidden=[]: must be a non-empty list of integers >= 1"),
+        (["train.hidden=[0]"], "train.hidden=[0]: must be a non-empty list of integers >= 1"),
+        (["torch_threads=0"], "torch_threads=0: must be an integer >= 1"),
+        (["algo=madpo", "algo.sigma=inf"], "algo.sigma=inf: must be a finite number > 0"),
+        (["~train.clip"], "override '~train.clip': deleting a config key (~) is not supported"),
+        (["+train.foo=1"], "override '+train.foo=1': adding a config key (+) is not supported"),
     ],
 )
 def test_bad_input_gives_one_line_error(overrides: list[str], expected: str) -> None:
@@ -93,3 +110,26 @@ def test_bad_input_gives_one_line_error(overrides: list[str], expected: str) -> 
 def test_isaac_gym_scenarios_stop_with_a_clear_message(env: str) -> None:
     with pytest.raises(ConfigError, match="needs Isaac Gym and Bi-DexHands.*HalfCheetah-6x1"):
         compose_config([f"env={env}"])
+
+
+def _numeric_leaves(node: object, prefix: str = "") -> set[str]:
+    keys: set[str] = set()
+    for key, value in node.items():  # type: ignore[attr-defined]
+        if isinstance(value, dict):
+            keys |= _numeric_leaves(value, f"{prefix}{key}.")
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            keys.add(f"{prefix}{key}")
+    return keys
+
+
+def test_every_numeric_key_of_every_composition_has_a_declared_range() -> None:
+    """validate() refuses numeric keys without a Bound, so this pins that no shipped config has one,
+    and that BOUNDS names no key the configs have lost."""
+    seen: set[str] = set()
+    for algo in algorithms():
+        for env in runnable_scenarios():
+            for preset in presets():
+                cfg = compose_config([f"algo={algo}", f"env={env}", f"preset={preset}"])
+                seen |= _numeric_leaves(OmegaConf.to_container(cfg))
+    assert seen - set(BOUNDS) == set()
+    assert set(BOUNDS) - seen == set()
