@@ -23,6 +23,7 @@ A sweep file (sweeps/*.yaml) is one YAML mapping:
       - {algo: madpo, env: [Ant-4x2]}
     exclude:                     # drop cells matching any pattern
       - {algo: happo, seed: 3}
+    max_cells: 5000              # refuse a bigger grid before expanding it (the default guards typos)
     executor:
       workers: 2                 # local worker processes (default: the number of cores); --workers overrides
       slurm: {partition: cpu, time_limit_min: 120, array_parallelism: 50, cpus_per_task: 1, mem_gb: 4}
@@ -68,6 +69,7 @@ TOP_KEYS = (
     "include",
     "exclude",
     "executor",
+    "max_cells",
 )
 GRID_KEYS = ("name", "algorithms", "scenarios", "seeds", "axes", "overrides", "per_algorithm", "per_scenario")
 EXECUTOR_KEYS = ("workers", "slurm")
@@ -84,6 +86,10 @@ RESERVED_KEYS = {
 }
 PATTERN_SHORTHANDS = {"algo": "algo.name", "env": "env.name", "scenario": "env.name", "seed": "seed"}
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+MAX_NAME_LENGTH = 100  # a directory name, well under the file systems' 255 bytes
+# A grid bigger than this is almost always a typo (`seeds: 100000000`); `max_cells:` raises the limit.
+DEFAULT_MAX_CELLS = 5000
+MAX_SEED = 2**32 - 1  # madpo.config's seed range
 FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
@@ -108,6 +114,13 @@ class Grid:
     overrides: tuple[Override, ...]
     per_algorithm: dict[str, tuple[Override, ...]]
     per_scenario: dict[str, tuple[Override, ...]]
+
+    @property
+    def size(self) -> int:
+        """Cells before duplicates and filters: algorithms x scenarios x seeds x every axis."""
+        return math.prod(
+            (len(self.algorithms), len(self.scenarios), len(self.seeds), *(len(v) for _, v in self.axes))
+        )
 
 
 @dataclass(frozen=True)
@@ -179,8 +192,9 @@ def _yaml_error(exc: yaml.YAMLError) -> str:
 
 
 class _Parser:
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> None:
         self.path = path
+        self.max_cells = max_cells
 
     def error(self, key: str, what: str) -> SweepError:
         return SweepError(f"{self.path}: {key}: {' '.join(what.split())}")
@@ -224,15 +238,26 @@ class _Parser:
         if isinstance(value, int) and not isinstance(value, bool):
             if value < 1:
                 raise self.error(key, f"a seed count must be >= 1, got {value}")
+            self.check_cell_count(value, key, f"{value} seeds")  # before building the list
             return tuple(range(1, value + 1))
         if not isinstance(value, list) or not value:
             raise self.error(key, "must be a count or a non-empty list of integers")
         for i, seed in enumerate(value):
             if not isinstance(seed, int) or isinstance(seed, bool):
                 raise self.error(f"{key}[{i}]", f"must be an integer, got {_type_name(seed)}")
+            if not 0 <= seed <= MAX_SEED:
+                raise self.error(f"{key}[{i}]", f"a seed must be in [0, {MAX_SEED}], got {seed}")
         if len(set(value)) != len(value):
             raise self.error(key, "lists a seed twice")
         return tuple(value)
+
+    def check_cell_count(self, count: int, key: str, what: str) -> None:
+        if count > self.max_cells:
+            raise self.error(
+                key,
+                f"{what} make {count:,} cells, more than the limit of {self.max_cells:,}; "
+                "set max_cells: N in the sweep file to allow more",
+            )
 
     def override_key(self, key: str, where: str) -> str:
         if key in RESERVED_KEYS:
@@ -345,9 +370,13 @@ def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
     path = Path(path)
     parser = _Parser(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SweepError(f"{path}: cannot read the sweep file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(
+            f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})"
+        ) from None
     try:
         data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 -- a SafeLoader subclass
     except yaml.YAMLError as exc:
@@ -355,12 +384,18 @@ def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
     if data is None:
         raise parser.error("name", "missing (the file is empty)")
     data = parser.mapping(data, "", TOP_KEYS)
+    max_cells = data.get("max_cells", DEFAULT_MAX_CELLS)
+    if not isinstance(max_cells, int) or isinstance(max_cells, bool) or max_cells < 1:
+        raise parser.error("max_cells", f"must be an integer >= 1, got {max_cells!r}")
+    parser.max_cells = max_cells
     for required in ("name", "budget"):
         if required not in data:
             raise parser.error(required, "missing (required)")
     name = data["name"]
     if not isinstance(name, str) or not NAME_RE.match(name):
         raise parser.error("name", "must be a name of letters, digits, '.', '_' and '-'")
+    if len(name) > MAX_NAME_LENGTH:
+        raise parser.error("name", f"is {len(name)} characters long; at most {MAX_NAME_LENGTH}")
     chosen_budget = budget if budget is not None else data["budget"]
     if chosen_budget not in budgets():
         key = "--budget" if budget is not None else "budget"
@@ -382,6 +417,9 @@ def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
         _parse_grid(parser, base, item, "" if label is None else f"grids[{i}].", label)
         for i, (item, label) in enumerate(zip(grid_items, labels, strict=True))
     ]
+    parser.check_cell_count(
+        sum(grid.size for grid in grids), "top level", "algorithms x scenarios x seeds x axes"
+    )
     return SweepSpec(
         path=path,
         text=text,

@@ -247,15 +247,57 @@ BAD_INPUTS = [
         "executor.slurm.partitio: unknown",
     ),
     ("grid unknown key", sweep_text() + "grids: [{algos: [happo]}]\n", "grids[0].algos: unknown key"),
+    # issue 10: inputs that used to pass validation and the dry run, or to hang, or to crash
+    ("negative seed", sweep_text(seeds="seeds: [-5]"), "seeds[0]: a seed must be in [0, 4294967295], got -5"),
+    ("20-digit seed", sweep_text(seeds="seeds: [12345678901234567890]"), "seeds[0]: a seed must be in [0, "),
+    (
+        "a hundred million seeds",
+        sweep_text(seeds="seeds: 100000000"),
+        "seeds: 100000000 seeds make 100,000,000 cells, more than the limit of 5,000; set max_cells",
+    ),
+    (
+        "axes past the cell limit",
+        sweep_text(seeds="seeds: 1000") + "axes: {train.clip: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]}\n",
+        "top level: algorithms x scenarios x seeds x axes make 6,000 cells, more than the limit of 5,000",
+    ),
+    ("bad max_cells", sweep_text() + "max_cells: 0\n", "max_cells: must be an integer >= 1"),
+    (
+        "300-character name",
+        sweep_text(name="name: " + "a" * 300),
+        "name: is 300 characters long; at most 100",
+    ),
+    ("non-UTF-8 bytes", b"name: x\xff\xfe\nbudget: smoke\n", "not UTF-8 text (byte 0xff at offset 7)"),
+    (
+        "infinite lr",
+        sweep_text() + "overrides: {train.actor_lr: .inf}\n",
+        "train.actor_lr=inf: must be a finite",
+    ),
+    ("nan eps", sweep_text() + "overrides: {train.opti_eps: .nan}\n", "train.opti_eps=nan: must be a finite"),
+    ("nan huber", sweep_text() + "overrides: {train.huber_delta: .nan}\n", "train.huber_delta=nan: must be"),
+    ("negative huber", sweep_text() + "overrides: {train.huber_delta: -1}\n", "train.huber_delta=-1"),
+    ("nan flush", sweep_text() + "overrides: {log.flush_seconds: .nan}\n", "log.flush_seconds=nan: must be"),
+    ("negative flush", sweep_text() + "overrides: {log.flush_seconds: -1}\n", "log.flush_seconds=-1"),
+    ("checkpoint every 0", sweep_text() + "overrides: {log.checkpoint_every: 0}\n", "log.checkpoint_every=0"),
+    (
+        "no hidden layers",
+        sweep_text() + "overrides: {train.hidden: []}\n",
+        "train.hidden=[]: must be a non-empty",
+    ),
+    ("zero-width layer", sweep_text() + "overrides: {train.hidden: [0]}\n", "train.hidden=[0]: must be"),
+    (
+        "zero threads",
+        sweep_text() + "overrides: {torch_threads: 0}\n",
+        "torch_threads=0: must be an integer >= 1",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("case", "text", "expected"), BAD_INPUTS, ids=[c[0] for c in BAD_INPUTS])
 def test_bad_input_is_one_line_naming_file_and_key_and_starts_nothing(
-    tmp_path: Path, case: str, text: str, expected: str
+    tmp_path: Path, case: str, text: str | bytes, expected: str
 ) -> None:
     path = tmp_path / "x.yaml"
-    path.write_text(text)
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
     results = tmp_path / "results"
     result = CliRunner().invoke(app, ["sweep", str(path), "--results-dir", str(results)])
     assert result.exit_code == 2, result.output
