@@ -17,3 +17,9 @@ def fail(message: str, code: int = 2) -> NoReturn:
         f"madpo: error: {' '.join(message.split())}", markup=False, highlight=False, soft_wrap=True
     )
     raise typer.Exit(code)
+
+
+def fail_unwritable(exc: OSError, where: object, option: str) -> NoReturn:
+    """One line for a write refused by the OS (read-only file system, permissions, disk full)."""
+    reason = exc.strerror or exc
+    fail(f"{exc.filename or where}: cannot write ({reason}); {option} must be a writable directory")

@@ -221,14 +221,26 @@ class CellLock:
 
 
 def is_locked(cell_dir: Path) -> bool:
-    """Whether some live process (this one included) holds the cell's lock."""
-    if not (cell_dir / LOCK_FILE).exists():
+    """Whether some live process (this one included) holds the cell's lock.
+
+    Probes through a read-only descriptor and never creates the lock file, so status and ls work on
+    results they may only read.
+    """
+    try:
+        fd = os.open(cell_dir / LOCK_FILE, os.O_RDONLY)
+    except FileNotFoundError:
         return False
-    probe = CellLock(cell_dir)
-    if probe.acquire(record_pid=False):
-        probe.release()
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # flock does not need write access
+    except OSError as exc:
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            return True
+        raise
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
         return False
-    return True
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager

@@ -13,7 +13,7 @@ from rich.table import Table
 
 from harness import sweep as sweeps
 from harness.cli import app
-from harness.console import console, fail
+from harness.console import console, fail, fail_unwritable
 from harness.executors import EXECUTORS, ExecutorError, make_executor
 from harness.progress import LiveView, read_snapshot, summary_line
 
@@ -63,6 +63,8 @@ def sweep_command(
         plans = sweeps.prepare(spec, cells, results_dir, rerun_failed)
     except sweeps.SweepError as exc:
         fail(str(exc))
+    except OSError as exc:
+        fail_unwritable(exc, root, "--results-dir")
     to_run = [plan for plan in plans if plan.action != "skip"]
     console.print(
         f"sweep {spec.name}: {len(plans)} cells, {len(to_run)} to run "

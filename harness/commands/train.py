@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from harness.cli import app
-from harness.console import console, fail
+from harness.console import console, fail, fail_unwritable
 from harness.runlog import McapSink
 from madpo import metrics as M
 from madpo.config import ConfigError, compose_config, to_yaml
@@ -55,8 +55,11 @@ def train(
     except ConfigError as exc:
         fail(str(exc))
     run_dir = run_dir or default_run_dir(cfg.algo.name, cfg.env.name, cfg.seed)
-    _write_config(run_dir, cfg)
-    sink = McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds)
+    try:
+        _write_config(run_dir, cfg)
+        sink = McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds)
+    except OSError as exc:
+        fail_unwritable(exc, run_dir, "--run-dir")
     columns = (
         TextColumn(f"{cfg.algo.name} {cfg.env.name} s{cfg.seed}"),
         BarColumn(bar_width=16),

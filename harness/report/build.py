@@ -8,6 +8,8 @@ default count as the default value).
 
 from __future__ import annotations
 
+import os
+import re
 import shutil
 import tempfile
 import time
@@ -38,6 +40,7 @@ from harness.report.normalize import (
     minmax_normalizer,
     reference_normalizer,
 )
+from harness.sweep import MAX_NAME_LENGTH, NAME_RE
 from madpo import metrics
 from madpo.envs.catalog import MAMUJOCO_SCENARIOS
 
@@ -743,6 +746,9 @@ def _value_order(value: str) -> tuple[int, float, str]:
         return (1, 0.0, value)
 
 
+REPORT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")  # sweep names joined by '+'
+
+
 def _check(options: ReportOptions) -> None:
     if options.normalize not in MODES:
         raise ReportError(f"--normalize {options.normalize!r}: must be one of {', '.join(MODES)}")
@@ -750,8 +756,15 @@ def _check(options: ReportOptions) -> None:
         raise ReportError(f"--export {options.export!r}: must be one of {', '.join(EXPORT_FORMATS)}")
     if options.reps is not None and options.reps < 1:
         raise ReportError(f"--reps {options.reps}: must be a positive integer")
-    if options.name is not None and (not options.name or "/" in options.name or options.name.startswith(".")):
-        raise ReportError(f"--name {options.name!r}: must be a plain directory name")
+    if options.name is not None and (not REPORT_NAME_RE.match(options.name) or len(options.name) > 200):
+        raise ReportError(f"--name {options.name!r}: must be a plain directory name (letters, digits, . _ -)")
+    for sweep in options.sweeps:
+        # a sweep is a directory directly under --results-dir: '../x' or '/x' would read elsewhere
+        if not NAME_RE.match(sweep) or len(sweep) > MAX_NAME_LENGTH:
+            raise ReportError(
+                f"sweep {sweep!r}: not a sweep name; give the name of a directory directly under "
+                f"--results-dir ({options.results_dir})"
+            )
 
 
 def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _: None) -> ReportResult:
@@ -773,8 +786,16 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
     sweeps = sorted({r.sweep for r in data.runs}) or options.sweeps
     name = options.name or "+".join(sweeps)
     target = Path(options.reports_dir) / name
-    target.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=target.parent))
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=target.parent))
+        # mkdtemp makes it 0700; a report is for colleagues, so give it the mode mkdir would
+        os.chmod(work, 0o777 & ~_umask())
+    except OSError as exc:
+        raise ReportError(
+            f"{exc.filename or target.parent}: cannot write the report ({exc.strerror}); "
+            "choose a writable --reports-dir"
+        ) from None
     try:
         builder = _Builder(options, data, work)
         builder.per_task_curves()
@@ -813,6 +834,12 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
         raise
     result.directory = target
     return result
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _write_index(out: Path, options: ReportOptions, data: ReportData, builder: _Builder, name: str) -> None:

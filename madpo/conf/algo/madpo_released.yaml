@@ -10,7 +10,7 @@ algo:
   sigma: 1.0            # one kernel width for the observation and the log-prob kernels
   div_coef: 1000.0      # the divergence's multiplier (nothing divides by sigma)
   # The released code builds its Gram matrices over the whole 4000-sample batch. A 1000-sample subset
-  # costs ~16x less per step; make bench-divergence prints its bias and spread against the whole batch.
+  # costs ~16x less per step; make bench-released-subset prints its bias and spread against the whole batch.
   divergence_samples: 1000
 train:
   hidden: [256, 256]
