@@ -74,7 +74,7 @@ def _check_choices(overrides: list[str]) -> None:
 
 
 def _check_override_syntax(overrides: list[str]) -> None:
-    """Only `key=value`: Hydra's `~key` would delete a key the trainer needs, `+key=value` add one it ignores."""
+    """Only `key=value`: `~key` would delete a key the trainer needs, `+key=value` add one it ignores."""
     for item in overrides:
         if not isinstance(item, str):
             raise ConfigError(f"override {item!r}: must be a string key=value")

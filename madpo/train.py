@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from madpo import checkpoint, envs
 from madpo import metrics as M
 from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
-from madpo.algos.base import Diverged
+from madpo.algos.base import Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
 from madpo.nets import StackedActors, gaussian_log_prob
@@ -79,6 +79,7 @@ class Collector:
         self.generator = torch.Generator().manual_seed(seed)  # action noise
         self.standardize = standardize_rows if cfg.train.obs_standardize else _unchanged
         self.equal_obs_dims = len(set(self.obs_dims)) == 1  # global observations: one call for all agents
+        self.lr_hint = f"train.actor_lr={cfg.train.actor_lr:g}"
 
     def set_current(self, obs: list[np.ndarray], state: np.ndarray) -> None:
         obs_np = self.obs.numpy()
@@ -101,6 +102,8 @@ class Collector:
                 buf.state[t] = self.state
                 mean = policy.mean(self.obs)
                 actions = mean + policy.std * torch.randn(mean.shape, generator=self.generator)
+                if not torch.isfinite(actions).all():
+                    raise Diverged(non_finite_actions(algo, self.obs, mean, policy.std, self.lr_hint))
                 buf.means[:, t] = mean
                 buf.actions[:, t] = actions
                 buf.log_probs[:, t] = gaussian_log_prob(actions, mean, policy.log_std)
@@ -127,6 +130,30 @@ class Collector:
         self.obs.copy_(state["obs"])
         self.state.copy_(state["state"])
         self.generator.set_state(state["generator"])
+
+
+def non_finite_actions(
+    algo: Algorithm, obs: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, lr: str
+) -> str:
+    """Which agent's actions are nan or inf, and the likely cause, in one line (before the env sees them)."""
+    bad = ~torch.isfinite(mean + std)
+    agent = int(bad.flatten(1).any(1).nonzero()[0])
+    what = f"the actions of agent {agent} are not finite"
+    if not torch.isfinite(obs[agent]).all():
+        return f"{what}: its observation is (the environment's state is not finite)"
+    params = [p.detach() for p in algo.actors[agent].parameters()]
+    if not all(torch.isfinite(p).all() for p in params):
+        return (
+            f"{what}: its network's parameters are nan or inf, so the last update diverged ({lr}; lower it)"
+        )
+    if not torch.isfinite(std[agent]).all():
+        log_std = float(algo.actors[agent].log_std.detach().max())
+        return f"{what}: its std is inf, the last update grew its log std to {log_std:.3g} ({lr}; lower it)"
+    largest = max(float(p.abs().max()) for p in params)
+    return (
+        f"{what}: its mean overflowed; the last update grew its parameters to |w| up to {largest:.3g} "
+        f"({lr}; lower it)"
+    )
 
 
 def standardize_rows(x: np.ndarray) -> np.ndarray:
@@ -283,6 +310,11 @@ def _loop(
         t0 = time.perf_counter()
         try:
             diagnostics, episodes = run_iteration(cfg, algo, collector, iteration)
+        except NonFiniteLoss as exc:
+            sink.flush()
+            # With no term to blame, the usual cause is a step too large for the network.
+            hint = "" if exc.cause else f"; likely cause: too large a step ({collector.lr_hint}; lower it)"
+            raise TrainingError(f"iteration {iteration}: {exc}{hint}") from None
         except Diverged as exc:
             sink.flush()
             raise TrainingError(f"iteration {iteration}: {exc}") from None

@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 import torch
 from fake_vec_env import make_fake_vec_env
+from test_happo import SPEC
 
 import madpo.envs
 from madpo import metrics as M
-from madpo.algos import registered
+from madpo.algos import make_algorithm, registered
 from madpo.algos.base import REGISTRY, Algorithm
 from madpo.buffer import compute_gae
 from madpo.config import compose_config
 from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MemorySink
-from madpo.train import TrainingError, train_run
+from madpo.train import TrainingError, non_finite_actions, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=400"]
 
@@ -105,14 +107,20 @@ def test_nan_in_a_loss_names_iteration_and_agent_and_keeps_the_log(
     monkeypatch.setattr(Algorithm, "incentive", poisoned)
     monkeypatch.setattr("madpo.algos.base.Algorithm.agent_order", lambda self: [0, 1, 2])
     sink = MemorySink()
-    with pytest.raises(TrainingError, match=r"^iteration 2: loss/policy of agent 2 is nan$"):
+    expected = (
+        r"^iteration 2: loss/policy of agent 2 is nan; likely cause: too large a step "
+        r"\(train.actor_lr=.+; lower it\)$"
+    )
+    with pytest.raises(TrainingError, match=expected):
         train_run(compose_config(["algo=happo", *TINY]), tmp_path, sink)
     assert [r[M.ITERATION] for r in sink.records[TOPIC_ITERATION]] == [0, 1]
 
 
 def test_huge_learning_rate_stops_with_a_named_quantity(tmp_path: Path, fake_env: None) -> None:
     with pytest.raises(
-        TrainingError, match=r"^iteration \d+: (loss/\w+|grad_norm/\w+)( of agent \d)? is (nan|inf)$"
+        TrainingError,
+        match=r"^iteration \d+: ((loss/\w+|grad_norm/\w+)( of agent \d)? is (nan|inf)|the actions of agent "
+        r"\d are not finite: .*)(; likely cause: too large a step)? ?\(?train.actor_lr=1e\+30; lower it\)$",
     ):
         run(
             tmp_path,
@@ -124,6 +132,47 @@ def test_huge_learning_rate_stops_with_a_named_quantity(tmp_path: Path, fake_env
                 "budget.total_steps=4000",
             ],
         )
+
+
+def test_a_huge_learning_rate_names_the_agent_whose_actions_went_non_finite_and_why(tmp_path: Path) -> None:
+    """The plain preset's std = exp(log_std) has no bound: one step at lr 1e6 makes it inf. The run must say
+    so before the environment sees the action (it used to fail inside the env with no iteration)."""
+    with pytest.raises(TrainingError) as info:
+        run(tmp_path, ["algo=happo", "env=HalfCheetah-6x1", "preset=plain", "train.actor_lr=1e6", *TINY])
+    assert re.fullmatch(
+        r"iteration 1: the actions of agent \d are not finite: its std is inf, the last update grew its "
+        r"log std to [0-9.e+]+ \(train.actor_lr=1e\+06; lower it\)",
+        str(info.value),
+    ), str(info.value)
+
+
+@pytest.mark.parametrize("cause", ["observation", "parameters", "overflow"])
+def test_non_finite_actions_are_traced_to_their_cause(cause: str) -> None:
+    algo = make_algorithm(compose_config(["algo=happo", "train.hidden=[8,8]"]), SPEC, seed=3)
+    obs = torch.zeros(SPEC.n_agents, 2, SPEC.obs_dim)
+    actor = algo.actors[1]
+    if cause == "observation":
+        obs[1, 0, 0] = float("nan")
+    elif cause == "parameters":
+        with torch.no_grad():
+            [w for w in actor.parameters() if w.dim() == 2][0][0, 0] = float("inf")
+    else:
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.fill_(1e30)
+        obs.fill_(1.0)
+    with torch.no_grad():
+        mean = torch.stack([a(obs[i]) for i, a in enumerate(algo.actors)])
+        std = torch.stack([a.log_std.exp() for a in algo.actors]).unsqueeze(1)
+    message = non_finite_actions(algo, obs, mean, std, "train.actor_lr=0.1")
+    assert message.startswith("the actions of agent 1 are not finite: ")
+    expected = {
+        "observation": "its observation is (the environment's state is not finite)",
+        "parameters": "its network's parameters are nan or inf, so the last update diverged "
+        "(train.actor_lr=0.1",
+        "overflow": "its mean overflowed; the last update grew its parameters to |w| up to 1e+30",
+    }[cause]
+    assert expected in message
 
 
 def test_a_configured_but_unregistered_algorithm_is_a_clear_error(

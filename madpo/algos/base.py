@@ -62,7 +62,7 @@ class NonFiniteLoss(Diverged):
     """A loss became nan or inf; `quantity` names it (e.g. 'loss/policy of agent 2')."""
 
     def __init__(self, quantity: str, value: float, cause: str | None = None):
-        self.quantity, self.value = quantity, value
+        self.quantity, self.value, self.cause = quantity, value, cause
         self.value_kind = "nan" if value != value else "inf"
         super().__init__(f"{quantity} is {self.value_kind}" + (f"; {cause}" if cause else ""))
 
