@@ -74,7 +74,10 @@ def sweep_command(
         soft_wrap=True,
     )
     if detach:
-        jobs = runner.map_cells([plan.cell_dir for plan in to_run])
+        try:
+            jobs = runner.map_cells([plan.cell_dir for plan in to_run])
+        except ExecutorError as exc:
+            fail(str(exc))
         job_ids = [str(job.job_id) for job in jobs if getattr(job, "job_id", None)]
         ids = f" (jobs {', '.join(job_ids)})" if job_ids else ""
         console.print(
@@ -87,6 +90,8 @@ def sweep_command(
     try:
         with LiveView(root, console) as view:
             sweeps.run_cells(plans, runner, on_tick=view.tick)
+    except ExecutorError as exc:
+        fail(str(exc))  # e.g. a submission the cluster refused; the cells stay resumable
     except KeyboardInterrupt:
         console.print(
             "interrupted: every unfinished cell is resumable; run the same command again "

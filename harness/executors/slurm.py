@@ -312,6 +312,10 @@ class SlurmExecutor(Executor):
             raise ExecutorError(
                 f"the slurm executor needs Slurm's {', '.join(missing)} on PATH (is this a Slurm login node?)"
             )
+        try:
+            _run_slurm(["scontrol", "ping"])  # sbatch alone would fail later, inside the first submission
+        except ExecutorError as exc:
+            raise ExecutorError(f"the slurm executor cannot reach a Slurm controller: {exc}") from None
         if self.settings.partition:
             try:
                 _run_slurm(["scontrol", "show", "partition", self.settings.partition])
