@@ -108,3 +108,21 @@ def test_a_nan_loss_names_the_term_that_grew_most_beside_it() -> None:
     )
     with pytest.raises(NonFiniteLoss, match=pattern):
         algo.update(random_batch(seed=2))
+
+
+def test_a_nan_loss_of_the_released_preset_names_its_divergence_term_and_how_far_the_means_went() -> None:
+    """The released objective has no maximum either; its nan must not read as a learning-rate problem."""
+    cfg = compose_config(["algo=madpo_released", "train.hidden=[8,8]", "algo.divergence_samples=32"])
+    algo = make_algorithm(cfg, SPEC, seed=5)
+    algo.agent_order = lambda: [0, 1, 2]
+    batch = random_batch(seed=1)._replace(
+        old_means=torch.full((3, 64, 2), 0.5).index_fill(1, torch.tensor([7]), -31.0)
+    )
+    with torch.no_grad():
+        algo.actors[2].mean_net[-1].bias.fill_(float("nan"))
+    pattern = (
+        r"loss/policy of agent 2 is nan; the released divergence term \(x div_coef 1000\) had driven the "
+        r"rollout's action means to \|mean\| up to 31 against an action box of \+-1$"
+    )
+    with pytest.raises(NonFiniteLoss, match=pattern):
+        algo.update(batch)

@@ -28,7 +28,7 @@ from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import Batch, Stats, make_actor, register
+from madpo.algos.base import Batch, NonFiniteLoss, Stats, make_actor, register
 from madpo.algos.happo import HAPPO
 
 
@@ -91,7 +91,17 @@ class ReleasedMADPO(HAPPO):
         return total
 
     def update(self, batch: Batch) -> dict[str, float]:
-        return super().update(batch) | self.stats.means()
+        try:
+            return super().update(batch) | self.stats.means()
+        except NonFiniteLoss as exc:
+            # The released objective has no maximum: log-probs of the buffered actions fall without bound
+            # as the means leave them, and x div_coef that outweighs the clipped surrogate.
+            largest = float(batch.old_means.abs().max())
+            cause = (
+                f"the released divergence term (x div_coef {self.div_coef:g}) had driven the rollout's "
+                f"action means to |mean| up to {largest:.3g} against an action box of +-1"
+            )
+            raise NonFiniteLoss(exc.quantity, exc.value, cause) from None
 
     def extra_state(self) -> Any:
         return {"step_earlier": [a.state_dict() for a in self.step_earlier]}
