@@ -253,6 +253,7 @@ BOUNDS: dict[str, Bound] = {
     "algo.backtrack_coef": OPEN_UNIT,
     "algo.preceding_clip_ratio": OPEN_UNIT,
 }
+SWITCHES = ("train.layer_norm", "train.obs_standardize", "train.value_norm")
 LAYER_SIZES = ("train.hidden", "env.hidden")  # lists of layer widths: non-empty, each a count
 
 
@@ -273,6 +274,8 @@ def validate(cfg: DictConfig) -> None:
         bound = BOUNDS.get(key)
         if bound is not None:
             _require(bound.admits(value), key, value, bound.what)
+        elif key in SWITCHES:
+            _require(isinstance(value, bool), key, value, "must be true or false")
         elif key in LAYER_SIZES:
             sizes = list(value) if isinstance(value, ListConfig) else None
             ok = bool(sizes) and all(COUNT.admits(size) for size in sizes)
@@ -313,9 +316,6 @@ def validate(cfg: DictConfig) -> None:
         cfg.env.obs_mode,
         f"must be one of {', '.join(OBS_MODES)}",
     )
-    for key in ("layer_norm", "obs_standardize", "value_norm"):
-        value = cfg.train[key]
-        _require(isinstance(value, bool), f"train.{key}", value, "must be true or false")
     for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS), ("activation", ACTIVATIONS)):
         value = cfg.train[key]
         _require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")

@@ -116,9 +116,9 @@ def test_every_agent_steps_in_the_sequential_update_and_the_critic_learns() -> N
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("algo.kl_threshold=0", "algo.kl_threshold=0: must be > 0"),
-        ("algo.cg_iters=0", "algo.cg_iters=0: must be a positive integer"),
-        ("algo.backtrack_coef=1.5", "algo.backtrack_coef=1.5: must be in (0, 1)"),
+        ("algo.kl_threshold=0", "algo.kl_threshold=0: must be a finite number > 0"),
+        ("algo.cg_iters=0", "algo.cg_iters=0: must be an integer >= 1"),
+        ("algo.backtrack_coef=1.5", "algo.backtrack_coef=1.5: must be a finite number in (0, 1)"),
         (
             "algo.order=semi_greedy",
             "algo.order='semi_greedy': must be one of random, default, specialization",

@@ -191,7 +191,7 @@ def test_released_preset_is_complete_and_ignores_the_paper_tables() -> None:
     ("override", "message"),
     [
         ("algo.kernel_actions=tanh", "algo.kernel_actions='tanh': must be one of executed, raw"),
-        ("algo.runaway_factor=0", "algo.runaway_factor=0: must be > 0"),
+        ("algo.runaway_factor=0", "algo.runaway_factor=0: must be a finite number > 0"),
         ("algo.divergence_samples=1", "algo.divergence_samples=1: must be an integer >= 2"),
     ],
 )

@@ -16,6 +16,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
+
+from harness.cli import app
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
@@ -148,10 +151,11 @@ def test_report_arguments_stay_inside_the_results_root(
 ) -> None:
     victim = finished_sweep / "victim"
     shutil.copytree(finished_sweep / "results" / "ro", victim, dirs_exist_ok=True)
-    done = madpo(
-        "report", sweep, "--results-dir", str(finished_sweep / "results"), "--reports-dir", str(tmp_path)
+    done = CliRunner().invoke(
+        app,
+        ["report", sweep, "--results-dir", str(finished_sweep / "results"), "--reports-dir", str(tmp_path)],
     )
-    assert done.returncode == 2
+    assert done.exit_code == 2
     assert done.stderr.strip() == (
         f"madpo: error: sweep {sweep!r}: not a sweep name; give the name of a directory directly under "
         f"--results-dir ({finished_sweep / 'results'})"

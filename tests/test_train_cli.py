@@ -42,8 +42,8 @@ def test_train_writes_config_and_a_complete_log(tmp_path: Path, fake_env: None) 
     [
         ("algo=nope", "unknown algorithm 'nope'"),
         ("env=Hopper-1x3", "unknown scenario 'Hopper-1x3'"),
-        ("algo.lam=1.5", "algo.lam=1.5: must be in [0, 1]"),
-        ("algo.sigma=0", "algo.sigma=0: must be > 0"),
+        ("algo.lam=1.5", "algo.lam=1.5: must be a finite number in [0, 1]"),
+        ("algo.sigma=0", "algo.sigma=0: must be a finite number > 0"),
         ("train.n_env=3", "unknown config key 'train.n_env'"),
     ],
 )
