@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from typing import Annotated
 
 import typer
 
 import harness.commands
+import madpo
 
 app = typer.Typer(
     name="madpo",
@@ -18,11 +20,25 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"madpo {madpo.__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print madpo's version and exit"
+        ),
+    ] = False,
+) -> None:
     """MADPO and its baselines on Multi-Agent MuJoCo: train runs, sweep grids, build reports."""
 
 
