@@ -165,10 +165,11 @@ def test_report_arguments_stay_inside_the_results_root(
 
 def test_a_report_directory_is_readable_by_the_group(finished_sweep: Path, tmp_path: Path) -> None:
     """mkdtemp makes 0700 directories; colleagues on a shared cluster must be able to read a report."""
-    done = madpo(
-        "report", "ro", "--results-dir", str(finished_sweep / "results"), "--reports-dir", str(tmp_path)
+    done = CliRunner().invoke(
+        app,
+        ["report", "ro", "--results-dir", str(finished_sweep / "results"), "--reports-dir", str(tmp_path)],
     )
-    assert done.returncode == 0, done.stderr
+    assert done.exit_code == 0, done.output
     umask = os.umask(0)
     os.umask(umask)
     mode = stat.S_IMODE((tmp_path / "ro").stat().st_mode)
