@@ -190,12 +190,13 @@ class CellLock:
             return True
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
+            got = _try_flock(fd)
+        except OSError:
             os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                return False
             raise
+        if not got:
+            os.close(fd)
+            return False
         if record_pid:
             # The holder's pid, for people reading the directory; the lock itself is the flock.
             os.ftruncate(fd, 0)
@@ -220,6 +221,17 @@ class CellLock:
         self.release()
 
 
+def _try_flock(fd: int) -> bool:
+    """Take an exclusive non-blocking flock on `fd`; False when another open file description holds one."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            return False
+        raise
+    return True
+
+
 def is_locked(cell_dir: Path) -> bool:
     """Whether some live process (this one included) holds the cell's lock.
 
@@ -231,12 +243,8 @@ def is_locked(cell_dir: Path) -> bool:
     except FileNotFoundError:
         return False
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # flock does not need write access
-    except OSError as exc:
-        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+        if not _try_flock(fd):  # flock does not need write access
             return True
-        raise
-    else:
         fcntl.flock(fd, fcntl.LOCK_UN)
         return False
     finally:

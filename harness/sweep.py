@@ -52,7 +52,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
 from harness.executors import Executor, ExecutorSettings, SlurmSettings
-from madpo.config import CONF_DIR, ConfigError, algorithms, budgets, compose_config, to_yaml, validate
+from madpo.config import CONF_DIR, SEED, ConfigError, algorithms, budgets, compose_config, to_yaml, validate
 from madpo.envs.catalog import ScenarioError, check_scenario
 
 TOP_KEYS = (
@@ -89,7 +89,6 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 MAX_NAME_LENGTH = 100  # a directory name, well under the file systems' 255 bytes
 # A grid bigger than this is almost always a typo (`seeds: 100000000`); `max_cells:` raises the limit.
 DEFAULT_MAX_CELLS = 5000
-MAX_SEED = 2**32 - 1  # madpo.config's seed range
 FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
@@ -245,8 +244,8 @@ class _Parser:
         for i, seed in enumerate(value):
             if not isinstance(seed, int) or isinstance(seed, bool):
                 raise self.error(f"{key}[{i}]", f"must be an integer, got {_type_name(seed)}")
-            if not 0 <= seed <= MAX_SEED:
-                raise self.error(f"{key}[{i}]", f"a seed must be in [0, {MAX_SEED}], got {seed}")
+            if not SEED.admits(seed):  # checked here, not only per cell, to name the list entry
+                raise self.error(f"{key}[{i}]", f"a seed must be in [0, {SEED.high}], got {seed}")
         if len(set(value)) != len(value):
             raise self.error(key, "lists a seed twice")
         return tuple(value)
