@@ -9,14 +9,13 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from fake_vec_env import make_fake_vec_env
+from madpo_process import run_madpo
 
 import madpo.envs
 from madpo import checkpoint
@@ -25,7 +24,6 @@ from madpo.sink import MemorySink
 from madpo.train import CHECKPOINT, TrainingError, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=200"]
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -96,14 +94,7 @@ def test_resuming_a_run_from_a_hostile_checkpoint_runs_nothing_and_says_so_in_on
     (run_dir / CHECKPOINT).write_bytes(
         checkpoint.MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
     )
-    code = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
-    done = subprocess.run(
-        [sys.executable, "-c", code, "train", *TINY, "--run-dir", str(run_dir)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = run_madpo(["train", *TINY, "--run-dir", str(run_dir)], timeout=120)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "holds more than tensors and plain data" in lines[0], done.stderr

@@ -12,16 +12,14 @@ import os
 import shutil
 import stat
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from madpo_process import run_madpo
 from typer.testing import CliRunner
 
 from harness.cli import app
 
-REPO = Path(__file__).resolve().parents[1]
-CLI = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
 SWEEP = (
     "name: ro\nbudget: smoke\nalgorithms: [happo]\nscenarios: [HalfCheetah-6x1]\nseeds: 1\n"
     "overrides: {train.n_envs: 2, train.rollout_steps: 50, budget.total_steps: 200, train.hidden: [16, 16],"
@@ -31,10 +29,7 @@ SWEEP = (
 
 
 def madpo(*args: str, read_only: Path | None = None) -> subprocess.CompletedProcess[str]:
-    command = [sys.executable, "-c", CLI, *args]
-    if read_only is not None:
-        command = _read_only_wrapper(read_only) + command
-    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=300)
+    done = run_madpo(args, prefix=_read_only_wrapper(read_only) if read_only is not None else ())
     if (
         read_only is not None
         and done.returncode != 0

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-CLI = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
+from madpo_process import run_madpo
+
 NO_CONTROLLER = (
     "#!/bin/sh\n"
     'echo "$(basename "$0"): error: resolve_ctls_from_dns_srv: res_nsearch error: Unknown host" >&2\n'
@@ -27,24 +25,8 @@ def test_sbatch_without_a_reachable_controller_is_one_line_and_writes_nothing(tm
     sweep.write_text("name: s\nbudget: smoke\nalgorithms: [happo]\nscenarios: [HalfCheetah-6x1]\nseeds: 1\n")
     results = tmp_path / "results"
     env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"}
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            CLI,
-            "sweep",
-            str(sweep),
-            "--executor",
-            "slurm",
-            "--results-dir",
-            str(results),
-        ],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    args = ["sweep", str(sweep), "--executor", "slurm", "--results-dir", str(results)]
+    done = run_madpo(args, env=env, timeout=120)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
