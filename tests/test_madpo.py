@@ -229,6 +229,45 @@ def test_incentive_from_the_reused_batch_forward_equals_its_own_forward(
             torch.testing.assert_close(p_reusing, p_separate, rtol=1e-5, atol=1e-6)
 
 
+def test_incentive_strength_measured_on_the_subset_equals_the_full_backward(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With the batch forward reused, the incentive's gradient for the strength metrics is carried through a
+    forward on the subset rows only; it must equal autograd's gradient through the incentive's own
+    forward (the path taken without the reuse), agent by agent."""
+    from madpo.algos.madpo import MADPO
+
+    torch.manual_seed(0)
+    reusing = make("algo.sigma=1.0")
+    monkeypatch.setattr(MADPO, "reuses_batch_forward", False)
+    torch.manual_seed(0)
+    separate = make("algo.sigma=1.0")
+    for seed in (1, 2):
+        stats_reusing = reusing.update(random_batch(seed=seed))
+        stats_separate = separate.update(random_batch(seed=seed))
+        keys = [k for k in stats_separate if k.startswith((M.INCENTIVE_GRAD_RATIO, M.INCENTIVE_SHARE))]
+        assert len(keys) >= 2 * SPEC.n_agents  # mean and per agent of both, on every update
+        for key in keys:
+            assert stats_reusing[key] == pytest.approx(stats_separate[key], rel=1e-4), key
+
+
+def test_incentive_strength_is_the_ratio_of_the_two_gradient_norms() -> None:
+    """A linear actor: surrogate w.u has gradient u, incentive |w|^2 / 2 has gradient w."""
+    from madpo.algos.base import gradients, incentive_strength
+
+    actor = torch.nn.Linear(3, 1, bias=False)
+    with torch.no_grad():
+        actor.weight.copy_(torch.tensor([[1.0, 2.0, 2.0]]))  # |w| = 3
+    u = torch.tensor([[0.0, 3.0, 4.0]])  # |u| = 5
+    surrogate = (actor.weight * u).sum()  # 14
+    incentive = 0.5 * actor.weight.square().sum()  # 4.5
+    incentive_grads = gradients(actor, incentive)
+    (surrogate - incentive).backward()
+    strength = incentive_strength(actor, surrogate, incentive, incentive_grads)
+    assert strength[M.INCENTIVE_GRAD_RATIO] == pytest.approx(3.0 / 5.0)
+    assert strength[M.INCENTIVE_SHARE] == pytest.approx(4.5 / (14.0 + 4.5))
+
+
 @pytest.mark.parametrize("sigma", [0.05, 3.0])
 def test_fused_terms_equal_separate_estimates_in_value_and_gradient(sigma: float) -> None:
     # sigma 0.05 puts the terms on the float64 log-space path; one fixed term is cached, one is not.

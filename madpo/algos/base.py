@@ -124,23 +124,21 @@ def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
 
 
 def incentive_strength(
-    actor: nn.Module, surrogate: Tensor, incentive: Tensor, surrogate_grads: tuple[Tensor | None, ...]
+    actor: nn.Module, surrogate: Tensor, incentive: Tensor, incentive_grads: tuple[Tensor | None, ...]
 ) -> dict[str, float]:
     """How much an intrinsic term weighs against the surrogate (with its entropy bonus) in one actor loss.
 
     share: |incentive| / (|surrogate| + |incentive|), in [0, 1]. grad_ratio: the norm of the incentive's
     gradient over the surrogate's, both with respect to the actor's parameters (before clipping): above 1
     the incentive moves the policy more than the reward does; near 0 it does nothing. Called right after
-    the backward pass of (surrogate - incentive), with `surrogate_grads` taken before it (one extra
-    backward pass, so the update measures on an agent's first gradient step only): the incentive's
-    gradient is their difference.
+    the backward pass of (surrogate - incentive), with `incentive_grads` (d incentive / d parameters, in
+    `trainable(actor)` order) taken before it: the surrogate's gradient is then p.grad + incentive_grads.
     """
-    norm_surrogate = _global_norm(surrogate_grads)
-    incentive_grads = tuple(
-        None if g is None or p.grad is None else g - p.grad
-        for p, g in zip(_trainable(actor), surrogate_grads, strict=True)
+    surrogate_grads = tuple(
+        None if p.grad is None else p.grad if g is None else p.grad + g
+        for p, g in zip(trainable(actor), incentive_grads, strict=True)
     )
-    norm_incentive = _global_norm(incentive_grads)
+    norm_surrogate, norm_incentive = _global_norm(surrogate_grads), _global_norm(incentive_grads)
     value_s, value_i = abs(surrogate.item()), abs(incentive.item())
     share = value_i / (value_s + value_i) if value_s + value_i > 0 else 0.0
     ratio = norm_incentive / norm_surrogate if norm_surrogate > 0 else math.inf
@@ -148,11 +146,14 @@ def incentive_strength(
 
 
 def gradients(actor: nn.Module, value: Tensor) -> tuple[Tensor | None, ...]:
-    """d value / d parameters of the actor, keeping the graph for the backward pass that follows."""
-    return torch.autograd.grad(value, _trainable(actor), retain_graph=True, allow_unused=True)
+    """d value / d parameters of the actor (`trainable` order), keeping the graph for a later backward."""
+    if not value.requires_grad:  # a constant term (e.g. no divergence estimated yet): no gradient
+        return (None,) * len(trainable(actor))
+    return torch.autograd.grad(value, trainable(actor), retain_graph=True, allow_unused=True)
 
 
-def _trainable(actor: nn.Module) -> list[nn.Parameter]:
+def trainable(actor: nn.Module) -> list[nn.Parameter]:
+    """The parameters an optimiser steps, in registration order."""
     return [p for p in actor.parameters() if p.requires_grad]
 
 
@@ -192,6 +193,10 @@ class Algorithm:
     def incentive(self, agent: int) -> Tensor | None:
         """An intrinsic term added to agent's objective at every actor gradient step (None: nothing)."""
         return None
+
+    def incentive_gradients(self, agent: int, incentive: Tensor) -> tuple[Tensor | None, ...]:
+        """d incentive / d the agent's actor parameters, for `incentive_strength` (the graph is kept)."""
+        return gradients(self.actors[agent], incentive)
 
     # ---- shared pieces ----------------------------------------------------------------------------
     def agent_order(self) -> list[int]:
@@ -246,15 +251,15 @@ class Algorithm:
                 loss = policy_loss - entropy_coef * entropy
                 extra = self.incentive(agent)
                 measure = extra is not None and first_step  # the incentive's weight, once per agent
-                if measure:
-                    surrogate, surrogate_grads = loss, gradients(actor, loss)
+                if measure:  # the incentive's own graph is small: its backward, not the surrogate's
+                    surrogate, incentive_grads = loss, self.incentive_gradients(agent, extra)
                 if extra is not None:
                     loss = loss - extra
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
                 if measure:
-                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, extra, surrogate_grads))
+                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, extra, incentive_grads))
                 grad_norm = nn.utils.clip_grad_norm_(actor.parameters(), train.max_grad_norm)
                 check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
                 optim.step()

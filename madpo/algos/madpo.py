@@ -51,7 +51,7 @@ from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import Batch, Diverged, EnvSpec, NonFiniteLoss, Stats, register
+from madpo.algos.base import Batch, Diverged, EnvSpec, NonFiniteLoss, Stats, register, trainable
 from madpo.algos.happo import HAPPO
 
 
@@ -108,6 +108,7 @@ class MADPO(HAPPO):
         self.subset: Tensor | None = None  # the batch indices of `current`
         self.batch_obs: Tensor | None = None  # the observations of the agent being updated
         self.batch_mean: Tensor | None = None  # its actor's mean on them, from this gradient step's forward
+        self.subset_mean: Tensor | None = None  # this step's rows of batch_mean at the subset, when used
         if self.reuses_batch_forward:
             for actor in self.actors:
                 actor.mean_net.register_forward_hook(self._keep_batch_mean)
@@ -181,8 +182,36 @@ class MADPO(HAPPO):
         """The agent's actor mean at the subset: from this step's batch forward when there was one."""
         batch_mean, self.batch_mean = self.batch_mean, None  # one gradient step's forward serves one step
         if batch_mean is None:
+            self.subset_mean = None
             return self.actors[agent](self.current.obs[agent])
-        return batch_mean[self.subset]
+        self.subset_mean = batch_mean[self.subset]
+        return self.subset_mean
+
+    def incentive_gradients(self, agent: int, incentive: Tensor) -> tuple[Tensor | None, ...]:
+        """d incentive / d parameters without a backward pass through the whole batch's forward.
+
+        When the means came from the batch forward (`current_mean`), the incentive's graph runs through
+        all its rows: take the gradient at the subset's means, then carry it through a forward of the
+        mean network on the subset rows alone (the same Jacobian: every layer acts row by row). The
+        training step's own backward is untouched, so only this measurement's rounding changes.
+        """
+        subset_mean = self.subset_mean
+        if subset_mean is None or not incentive.requires_grad:
+            return super().incentive_gradients(agent, incentive)
+        actor = self.actors[agent]
+        params, net_params = trainable(actor), trainable(actor.mean_net)
+        net_ids = {id(p) for p in net_params}
+        others = [p for p in params if id(p) not in net_ids]  # the std parameter
+        d_mean, *d_others = torch.autograd.grad(
+            incentive, [subset_mean, *others], retain_graph=True, allow_unused=True
+        )
+        d_net: tuple[Tensor | None, ...] = (None,) * len(net_params)
+        if d_mean is not None:
+            rows = actor.mean_net(self.current.obs[agent])
+            d_net = torch.autograd.grad(rows, net_params, grad_outputs=d_mean, allow_unused=True)
+        found = dict(zip(map(id, net_params), d_net, strict=True))
+        found |= dict(zip(map(id, others), d_others, strict=True))
+        return tuple(found[id(p)] for p in params)
 
     def incentive(self, agent: int) -> Tensor | None:
         if self.kind == "none":
@@ -273,7 +302,7 @@ class MADPO(HAPPO):
 
     def end_update(self, batch: Batch) -> None:
         self.previous, self.current = self.current, None  # Algorithm 1, line 14: keep T_k, drop T_{k-1}
-        self.batch_obs = self.batch_mean = None  # no graph of the last gradient step kept past the update
+        self.batch_obs = self.batch_mean = self.subset_mean = None  # no graph kept past the update
 
     def update(self, batch: Batch) -> dict[str, float]:
         try:
