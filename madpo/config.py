@@ -212,6 +212,11 @@ BOUNDS: dict[str, Bound] = {
     "budget.checkpoint_every": COUNT,
     "log.checkpoint_every": COUNT,
     "log.flush_seconds": NONNEGATIVE,
+    "budget.eval_interval": Bound(integer=True, low=0),  # 0: no evaluation
+    "budget.eval_episodes": COUNT,
+    "eval.interval": Bound(integer=True, low=0),
+    "eval.episodes": COUNT,
+    "eval.n_envs": COUNT,
     **{f"{group}.{key}": COUNT for group in ("train", "env") for key in ("n_envs", "rollout_steps")},
     **{
         f"train.{key}": COUNT

@@ -1,6 +1,7 @@
 """Metric field names, defined once: the trainer writes them, the run log and the report read them.
 
-Topics are in madpo/sink.py (TOPIC_ITERATION, TOPIC_EPISODE); every record has an int ITERATION field.
+Topics are in madpo/sink.py (TOPIC_ITERATION, TOPIC_EPISODE, TOPIC_EVAL); every record has an int
+ITERATION field.
 """
 
 from __future__ import annotations
@@ -54,9 +55,18 @@ def per_agent(name: str, agent: int) -> str:
     return f"{name}/agent{agent}"
 
 
+# Eval topic (plus ITERATION and ENV_STEPS): one record per deterministic evaluation (madpo/evaluate.py).
+EVAL_RETURN = "eval/return"  # mean return of the evaluation's episodes (mean actions, own env copies)
+EVAL_RETURN_STD = "eval/return_std"
+EVAL_RETURN_MIN = "eval/return_min"
+EVAL_RETURN_MAX = "eval/return_max"
+EVAL_LENGTH = "eval/length"  # mean episode length
+EVAL_EPISODES = "eval/episodes"  # how many episodes the statistics are over
+EVAL_TIME = "time/eval"  # wall seconds of the evaluation
+
 # Episode topic (plus ITERATION and ENV_STEPS).
 RETURN = "return"
 LENGTH = "length"
 
 # Fields that depend on the machine, not on the computation: excluded when comparing runs bit for bit.
-TIMING_FIELDS: tuple[str, ...] = (WALL_TIME, CPU_TIME, STEPS_PER_S, ROLLOUT_TIME, UPDATE_TIME)
+TIMING_FIELDS: tuple[str, ...] = (WALL_TIME, CPU_TIME, STEPS_PER_S, ROLLOUT_TIME, UPDATE_TIME, EVAL_TIME)

@@ -225,3 +225,27 @@ class ValueNorm(nn.Module):
             return x
         mean, std = self._mean_std()
         return x * std + mean
+
+
+def non_finite_actions(
+    actors: Sequence[GaussianActor], obs: Tensor, mean: Tensor, std: Tensor, lr: str
+) -> str:
+    """Which agent's actions are nan or inf, and the likely cause, in one line (before the env sees them)."""
+    bad = ~torch.isfinite(mean + std)
+    agent = int(bad.flatten(1).any(1).nonzero()[0])
+    what = f"the actions of agent {agent} are not finite"
+    if not torch.isfinite(obs[agent]).all():
+        return f"{what}: its observation is (the environment's state is not finite)"
+    params = [p.detach() for p in actors[agent].parameters()]
+    if not all(torch.isfinite(p).all() for p in params):
+        return (
+            f"{what}: its network's parameters are nan or inf, so the last update diverged ({lr}; lower it)"
+        )
+    if not torch.isfinite(std[agent]).all():
+        log_std = float(actors[agent].log_std.detach().max())
+        return f"{what}: its std is inf, the last update grew its log std to {log_std:.3g} ({lr}; lower it)"
+    largest = max(float(p.abs().max()) for p in params)
+    return (
+        f"{what}: its mean overflowed; the last update grew its parameters to |w| up to {largest:.3g} "
+        f"({lr}; lower it)"
+    )

@@ -11,6 +11,7 @@ from typing import Any, Protocol
 # Topics (MCAP channels). Every record carries an integer "iteration" field.
 TOPIC_ITERATION = "iteration"  # one record per training iteration: losses, returns, timing
 TOPIC_EPISODE = "episode"  # one record per completed episode: return, length, env_steps
+TOPIC_EVAL = "eval"  # one record per deterministic evaluation (madpo/evaluate.py)
 
 
 class MetricSink(Protocol):

@@ -2,7 +2,8 @@
 
 Each iteration: collect n_envs x rollout_steps samples with the current policies, compute GAE (values
 denormalised, bootstrapping V(final state) on truncation and 0 on termination), `algo.update(batch)`,
-log one iteration record and one record per finished episode, checkpoint, report progress.
+log one iteration record and one record per finished episode, every eval.interval iterations a
+deterministic evaluation (madpo/evaluate.py), checkpoint, report progress.
 Everything an algorithm does differently lives in madpo/algos/<name>.py.
 """
 
@@ -27,13 +28,16 @@ from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
 from madpo.algos.base import Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
-from madpo.nets import StackedActors, gaussian_log_prob
-from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MetricSink
+from madpo.evaluate import Evaluator, is_due
+from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
+from madpo.observations import Observations
+from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MetricSink
 
 CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = 2  # 2: digest header, weights-only body (madpo.checkpoint)
-# Config groups that may change between attempts of one run (extend the budget, log more often).
-RESUMABLE_CHANGES = ("budget", "log")
+# Config groups that may change between attempts of one run (extend the budget, log or evaluate more
+# often): none of them changes the training computation (evaluation has its own env copies and seeds).
+RESUMABLE_CHANGES = ("budget", "log", "eval")
 
 
 class TrainingError(RuntimeError):
@@ -70,25 +74,17 @@ class Collector:
 
     def __init__(self, venv: Any, spec: EnvSpec, cfg: DictConfig, seed: int):
         self.venv, self.spec = venv, spec
-        self.obs_dims = list(venv.obs_dims)
         self.buffer = RolloutBuffer(
             spec.n_agents, cfg.train.rollout_steps, venv.n_envs, spec.obs_dim, spec.act_dim, spec.state_dim
         )
-        self.obs = torch.zeros(spec.n_agents, venv.n_envs, spec.obs_dim)  # current obs, zero-padded
-        self.state = torch.zeros(venv.n_envs, spec.state_dim)
+        self.current = Observations(venv, spec.obs_dim, spec.state_dim, cfg.train.obs_standardize)
+        self.obs, self.state = self.current.obs, self.current.state  # the current obs (zero-padded), state
+        self.standardize = self.current.standardize
         self.generator = torch.Generator().manual_seed(seed)  # action noise
-        self.standardize = standardize_rows if cfg.train.obs_standardize else _unchanged
-        self.equal_obs_dims = len(set(self.obs_dims)) == 1  # global observations: one call for all agents
         self.lr_hint = f"train.actor_lr={cfg.train.actor_lr:g}"
 
     def set_current(self, obs: list[np.ndarray], state: np.ndarray) -> None:
-        obs_np = self.obs.numpy()
-        if self.equal_obs_dims:
-            obs_np[:] = self.standardize(np.stack(obs))
-        else:
-            for i, d in enumerate(self.obs_dims):
-                obs_np[i, :, :d] = self.standardize(obs[i])
-        self.state.numpy()[:] = self.standardize(state)
+        self.current.set_current(obs, state)
 
     def collect(self, algo: Algorithm, env_steps_before: int) -> list[tuple[int, float, int]]:
         """Fill the buffer; return finished episodes as (env steps at their end, return, length)."""
@@ -103,7 +99,7 @@ class Collector:
                 mean = policy.mean(self.obs)
                 actions = mean + policy.std * torch.randn(mean.shape, generator=self.generator)
                 if not torch.isfinite(actions).all():
-                    raise Diverged(non_finite_actions(algo, self.obs, mean, policy.std, self.lr_hint))
+                    raise Diverged(non_finite_actions(algo.actors, self.obs, mean, policy.std, self.lr_hint))
                 buf.means[:, t] = mean
                 buf.actions[:, t] = actions
                 buf.log_probs[:, t] = gaussian_log_prob(actions, mean, policy.log_std)
@@ -130,45 +126,6 @@ class Collector:
         self.obs.copy_(state["obs"])
         self.state.copy_(state["state"])
         self.generator.set_state(state["generator"])
-
-
-def non_finite_actions(
-    algo: Algorithm, obs: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, lr: str
-) -> str:
-    """Which agent's actions are nan or inf, and the likely cause, in one line (before the env sees them)."""
-    bad = ~torch.isfinite(mean + std)
-    agent = int(bad.flatten(1).any(1).nonzero()[0])
-    what = f"the actions of agent {agent} are not finite"
-    if not torch.isfinite(obs[agent]).all():
-        return f"{what}: its observation is (the environment's state is not finite)"
-    params = [p.detach() for p in algo.actors[agent].parameters()]
-    if not all(torch.isfinite(p).all() for p in params):
-        return (
-            f"{what}: its network's parameters are nan or inf, so the last update diverged ({lr}; lower it)"
-        )
-    if not torch.isfinite(std[agent]).all():
-        log_std = float(algo.actors[agent].log_std.detach().max())
-        return f"{what}: its std is inf, the last update grew its log std to {log_std:.3g} ({lr}; lower it)"
-    largest = max(float(p.abs().max()) for p in params)
-    return (
-        f"{what}: its mean overflowed; the last update grew its parameters to |w| up to {largest:.3g} "
-        f"({lr}; lower it)"
-    )
-
-
-def standardize_rows(x: np.ndarray) -> np.ndarray:
-    """Each row z-scored over its own entries, as HARL's MaMuJoCo wrapper does to every observation and state.
-
-    np.std (population) as HARL; a constant row (std 0) becomes zeros instead of HARL's NaN.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    centred = x - x.mean(axis=-1, keepdims=True)
-    std = centred.std(axis=-1, keepdims=True)
-    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 0)
-
-
-def _unchanged(x: np.ndarray) -> np.ndarray:
-    return x
 
 
 def versions() -> dict[str, str]:
@@ -229,7 +186,10 @@ def train_run(
     ckpt_path = run_dir / CHECKPOINT
     payload = _load_checkpoint(ckpt_path, cfg) if ckpt_path.exists() else None
     venv, algo, collector = build(cfg)
+    evaluator = None
     try:
+        if cfg.eval.interval > 0:
+            evaluator = Evaluator(cfg, algo.spec)
         start = 0
         if payload is None:
             collector.set_current(*venv.reset())
@@ -241,9 +201,11 @@ def train_run(
             random.setstate(payload["python_rng"])
             np.random.set_state(payload["numpy_rng"])
             torch.set_rng_state(payload["torch_rng"])
-        return _loop(cfg, run_dir, sink, on_progress, venv, algo, collector, start)
+        return _loop(cfg, run_dir, sink, on_progress, venv, algo, collector, evaluator, start)
     finally:
         venv.close()
+        if evaluator is not None:
+            evaluator.close()
 
 
 def build(cfg: DictConfig) -> tuple[Any, Algorithm, Collector]:
@@ -297,6 +259,7 @@ def _loop(
     venv: Any,
     algo: Algorithm,
     collector: Collector,
+    evaluator: Evaluator | None,
     start: int,
 ) -> dict[str, Any]:
     batch_size = venv.n_envs * cfg.train.rollout_steps
@@ -338,6 +301,14 @@ def _loop(
             **diagnostics,
         }
         sink.write(TOPIC_ITERATION, record)
+        if evaluator is not None and is_due(cfg, iteration, n_iterations):
+            t_eval = time.perf_counter()
+            try:
+                evaluation = evaluator.evaluate(algo.actors, iteration)
+            except Diverged as exc:
+                sink.flush()
+                raise TrainingError(f"iteration {iteration}, evaluation: {exc}") from None
+            sink.write(TOPIC_EVAL, evaluation.record(iteration, env_steps, time.perf_counter() - t_eval))
         sink.flush()
         if (iteration + 1) % cfg.log.checkpoint_every == 0 or iteration + 1 == n_iterations:
             checkpoint.save(

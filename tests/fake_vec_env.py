@@ -46,7 +46,9 @@ class FakeVecEnv:
         self.t[rows] = 0
         self.ret[rows] = 0.0
 
-    def reset(self) -> tuple[list[np.ndarray], np.ndarray]:
+    def reset(self, seed: int | None = None) -> tuple[list[np.ndarray], np.ndarray]:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
         self._reset_rows(np.arange(self.n_envs))
         return self._obs(self.x), self.x.astype(np.float32)
 

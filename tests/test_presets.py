@@ -11,7 +11,8 @@ import torch
 from madpo.config import compose_config
 from madpo.envs import make_vec_env
 from madpo.nets import GaussianActor
-from madpo.train import build, standardize_rows
+from madpo.observations import standardize_rows
+from madpo.train import build
 
 
 def test_harl_preset_is_the_default_and_plain_is_the_trainer_before_it() -> None:

@@ -17,7 +17,7 @@ from harness.runlog import read_run
 from madpo import checkpoint
 from madpo import metrics as M
 from madpo.config import compose_config
-from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MemorySink
+from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MemorySink
 from madpo.train import CHECKPOINT, TrainingError, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=600"]
@@ -65,6 +65,8 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(algo: str, tmp_path: P
     assert [r[M.ITERATION] for r in sink.records[TOPIC_ITERATION]] == list(range(6))
     assert without_timing(sink.records[TOPIC_ITERATION]) == without_timing(whole.records[TOPIC_ITERATION])
     assert sink.records[TOPIC_EPISODE] == whole.records[TOPIC_EPISODE]
+    assert [r[M.ITERATION] for r in sink.records[TOPIC_EVAL]] == [0, 2, 4, 5]  # the smoke budget's schedule
+    assert without_timing(sink.records[TOPIC_EVAL]) == without_timing(whole.records[TOPIC_EVAL])
 
 
 def test_a_finished_run_is_not_trained_again_and_a_longer_budget_extends_it(
@@ -144,3 +146,5 @@ def test_sigkill_then_rerun_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     assert [r[M.ITERATION] for r in b.records[TOPIC_ITERATION]] == list(range(30))
     assert without_timing(b.records[TOPIC_ITERATION]) == without_timing(a.records[TOPIC_ITERATION])
     assert b.records[TOPIC_EPISODE] == a.records[TOPIC_EPISODE]
+    assert len(b.records[TOPIC_EVAL]) == 16  # every second iteration and the last
+    assert without_timing(b.records[TOPIC_EVAL]) == without_timing(a.records[TOPIC_EVAL])

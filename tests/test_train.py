@@ -16,8 +16,9 @@ from madpo.algos import make_algorithm, registered
 from madpo.algos.base import REGISTRY, Algorithm
 from madpo.buffer import compute_gae
 from madpo.config import compose_config
-from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION, MemorySink
-from madpo.train import TrainingError, non_finite_actions, train_run
+from madpo.nets import non_finite_actions
+from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MemorySink
+from madpo.train import TrainingError, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=400"]
 
@@ -164,7 +165,7 @@ def test_non_finite_actions_are_traced_to_their_cause(cause: str) -> None:
     with torch.no_grad():
         mean = torch.stack([a(obs[i]) for i, a in enumerate(algo.actors)])
         std = torch.stack([a.log_std.exp() for a in algo.actors]).unsqueeze(1)
-    message = non_finite_actions(algo, obs, mean, std, "train.actor_lr=0.1")
+    message = non_finite_actions(algo.actors, obs, mean, std, "train.actor_lr=0.1")
     assert message.startswith("the actions of agent 1 are not finite: ")
     expected = {
         "observation": "its observation is (the environment's state is not finite)",
@@ -193,8 +194,11 @@ def test_every_algorithm_trains_two_iterations_on_mamujoco(algo: str, env: str, 
         "train.n_envs=2",
         "train.rollout_steps=100",
         "budget.total_steps=400",
+        "env.max_episode_steps=100",  # short evaluation episodes
     ]
     sink = run(tmp_path, overrides)
     records = sink.records[TOPIC_ITERATION]
     assert [r[M.ITERATION] for r in records] == [0, 1]
+    assert [r[M.ITERATION] for r in sink.records[TOPIC_EVAL]] == [0, 1]  # the first and the last
+    assert all(r[M.EVAL_RETURN] == r[M.EVAL_RETURN] for r in sink.records[TOPIC_EVAL])
     assert all(isinstance(r[M.LOSS_POLICY], float) and r[M.LOSS_POLICY] == r[M.LOSS_POLICY] for r in records)

@@ -36,6 +36,13 @@ train:
   clip: ${env.clip}
   opti_eps: 1.0e-5
 
+# Deterministic evaluation (madpo/evaluate.py): each agent's mean action on copies of the environment seeded
+# apart from training; HARL evaluates every 25 iterations, 20 episodes on 10 copies (happo.yaml).
+eval:
+  interval: ${budget.eval_interval}  # iterations between evaluations, and one after the last; 0: none
+  episodes: ${budget.eval_episodes}
+  n_envs: 10                         # copies the episodes are spread over (at most one per episode)
+
 log:
   checkpoint_every: ${budget.checkpoint_every}   # iterations between checkpoints
   flush_seconds: 2.0    # an MCAP chunk is closed at least this often, so a SIGKILL loses at most this much

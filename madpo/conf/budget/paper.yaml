@@ -3,3 +3,6 @@
 name: paper
 total_steps: ${env.paper_steps}
 checkpoint_every: 10
+# HARL's evaluation: every 25 iterations, 20 episodes
+eval_interval: 25
+eval_episodes: 20
