@@ -219,12 +219,43 @@ def test_cli_strict_missing_cells_and_bad_options(tmp_path: Path) -> None:
         (["--normalize", "zscore"], "--normalize 'zscore': must be one of reference, minmax"),
         (["--export", "xlsx"], "--export 'xlsx': must be one of csv, parquet"),
         (["--reps", "0"], "--reps 0: must be a positive integer"),
+        (["--metric", "test"], "--metric 'test': must be one of eval, train"),
         (["--name", "../x"], "--name '../x': must be a plain directory name"),
     ):
         bad = runner.invoke(app, ["report", "s", *common, *args])
         assert bad.exit_code == 2 and message in bad.output, bad.output
     unknown = runner.invoke(app, ["report", "nope", *common])
     assert unknown.exit_code == 2 and "sweep 'nope' not found" in unknown.output
+
+
+def test_evaluation_returns_by_default_training_returns_on_request(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    for algo in ("madpo", "happo"):
+        write_run(results / "s", algo, "Ant-2x4", 1, 12)
+    shown = {}
+    for metric in ("eval", "train"):
+        result = build_report(
+            ReportOptions(
+                ["s"], reps=20, metric=metric, name=metric, results_dir=results, reports_dir=tmp_path
+            )
+        )
+        shown[metric] = (result.directory / "index.md").read_text()
+        table = (result.directory / "table_final_returns.md").read_text()
+        shown[metric + "/table"] = table
+    assert "`--metric eval`" in shown["eval"] and "Training episode return" not in shown["eval"]
+    assert shown["eval"].count("Deterministic evaluation return") >= 2  # the header and the Fig. 2 caption
+    assert "its last evaluation's mean return" in shown["eval"]
+    assert "`--metric train`" in shown["train"] and "Deterministic evaluation" not in shown["train"]
+    assert "mean training return over the last 10%" in shown["train"]
+    assert shown["eval/table"] != shown["train/table"]  # other scores
+
+
+def test_runs_without_evaluations_are_a_clear_error_that_names_the_train_metric(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    write_run(results / "old", "happo", "Ant-2x4", 1, 6, eval_interval=0)
+    options = ReportOptions(["old"], reps=20, results_dir=results, reports_dir=tmp_path)
+    with pytest.raises(ReportError, match=r"no evaluation returns in sweeps old .*--metric train"):
+        build_report(options)
 
 
 def test_dexhands_ports_get_their_own_fig4_panel(tmp_path: Path) -> None:

@@ -95,7 +95,7 @@ def test_truncated_log_gives_its_complete_part(tmp_path: Path) -> None:
     (run,) = data.runs
     assert not run.log_complete and run.problem
     assert len(data.problems) == 1 and "recovered" in data.problems[0]
-    curve = load.return_curves(data)[run.key]
+    curve = load.return_curves(data, "train")[run.key]
     assert 0 < len(curve.steps) < 100
     np.testing.assert_array_equal(curve.steps, np.arange(1, len(curve.steps) + 1) * STEPS_PER_ITERATION)
     assert any("status running; its partial log is used" in line for line in data.missing)
@@ -175,3 +175,28 @@ def test_parallel_reading_gives_the_same_table(tmp_path: Path, monkeypatch: pyte
     parallel = load.load_sweeps(tmp_path / "results", [])
     assert [r.key for r in parallel.runs] == [r.key for r in serial.runs]
     pd.testing.assert_frame_equal(parallel.tidy, serial.tidy)
+
+
+def test_evaluation_curves_are_the_eval_records_and_a_final_score_is_the_last_one(tmp_path: Path) -> None:
+    sweep = tmp_path / "results" / "main"
+    write_run(sweep, "happo", "Ant-2x4", 1, 12, eval_interval=5)
+    data = load.load_sweeps(tmp_path / "results", [])
+    (run,) = data.runs
+    evaluation, training = load.return_curves(data)[run.key], load.return_curves(data, "train")[run.key]
+    assert evaluation.metric == "eval" and training.metric == "train"
+    # evaluations after iterations 0, 5, 10 and the last (11); training episodes after every iteration
+    np.testing.assert_array_equal(evaluation.steps, np.array([1, 6, 11, 12]) * STEPS_PER_ITERATION)
+    assert len(training.steps) == 12
+    end = 12 * STEPS_PER_ITERATION
+    assert load.final_score(evaluation, end, 0.5) == evaluation.values[-1]
+    assert load.final_score(training, end, 0.5) == pytest.approx(training.values[5:].mean())  # steps >= 24000
+    with pytest.raises(ValueError, match="metric must be one of eval, train"):
+        load.return_curves(data, "test")
+
+
+def test_a_run_without_evaluations_has_no_eval_curve(tmp_path: Path) -> None:
+    sweep = tmp_path / "results" / "main"
+    write_run(sweep, "happo", "Ant-2x4", 1, 6, eval_interval=0)
+    data = load.load_sweeps(tmp_path / "results", [])
+    assert load.return_curves(data) == {}
+    assert len(load.return_curves(data, "train")) == 1

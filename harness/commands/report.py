@@ -33,6 +33,10 @@ def report(
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the bootstrap resampling")] = 0,
     normalize: Annotated[str, typer.Option(help=f"Score normalisation: {' or '.join(MODES)}")] = "reference",
+    metric: Annotated[
+        str,
+        typer.Option(help="Returns to report: eval (deterministic evaluations) or train (training episodes)"),
+    ] = "eval",
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
@@ -46,6 +50,7 @@ def report(
         reps=reps,
         seed=seed,
         normalize=normalize,
+        metric=metric,
         results_dir=results_dir,
         reports_dir=reports_dir,
     )

@@ -23,6 +23,7 @@ import pandas as pd
 from harness.report import figures, stats, tables
 from harness.report.incentive import incentive_section
 from harness.report.load import (
+    METRICS,
     Curve,
     ReportData,
     ReportDataError,
@@ -46,7 +47,17 @@ from madpo.envs.catalog import MAMUJOCO_SCENARIOS
 
 EXPORT_FORMATS = ("csv", "parquet")
 GRID_POINTS = 101  # points of the common step grid every curve is interpolated onto
-FINAL_WINDOW = 0.1  # a run's final score: mean return over the last 10 % of the scenario's steps
+FINAL_WINDOW = 0.1  # metric train: a run's final score is its mean return over the last 10 % of the steps
+# What each metric's returns are, for captions: every figure and table says which it shows.
+RETURNS = {
+    "eval": "Deterministic evaluation return (each agent's mean action on environment copies of their own, "
+    "eval.episodes episodes every eval.interval iterations and after the last)",
+    "train": "Training episode return (the sampling policies' episodes)",
+}
+FINAL = {
+    "eval": "its last evaluation's mean return",
+    "train": f"its mean training return over the last {FINAL_WINDOW:.0%} of the scenario's steps",
+}
 PAPER_STEPS = 10_000_000  # Table 5 extrapolates to the paper's MA-MuJoCo budget
 PAPER_STEPS_LABEL = "1e7"
 MIN_RUNS = 5  # rliable's advice and the paper's seed count: fewer runs per cell gets a warning
@@ -76,6 +87,7 @@ class ReportOptions:
     reps: int | None = None  # None: rliable's recommended sizes per estimate kind (stats.py)
     seed: int = 0
     normalize: str = "reference"
+    metric: str = "eval"  # eval: deterministic evaluation returns; train: training episode returns
     results_dir: Path = Path("results")
     reports_dir: Path = Path("reports")
     reference_file: Path = REFERENCE_FILE
@@ -140,8 +152,15 @@ class _Builder:
         )
         self.sections: list[str] = []
         self.coverage: list[pd.DataFrame] = []
-        self.curves = return_curves(data)
+        self.metric = options.metric
+        self.curves = return_curves(data, self.metric)
         self.used: set[str] = set()
+        if not self.curves and self.metric == "eval":
+            raise ReportError(
+                f"no evaluation returns in sweeps {', '.join(self._sweeps())} (runs logged before "
+                "evaluation existed, run with eval.interval=0, or not evaluated yet); --metric train "
+                "reports their training returns"
+            )
         if not self.curves:
             raise ReportError(
                 f"no return curves in sweeps {', '.join(self._sweeps())} (no run logged an episode return "
@@ -150,10 +169,10 @@ class _Builder:
         self.main = [c for c in self.curves.values() if not c.run.variant_overrides]
         without = [r.key for r in data.runs if r.has_log and r.key not in self.curves]
         if without:
+            why = "no evaluation yet" if self.metric == "eval" else "no finished episode yet"
             self.result.warnings.append(
-                f"{len(without)} runs have no finished episode yet, so no return curve (their throughput "
-                "still "
-                f"counts in Table 5): {'; '.join(without)}"
+                f"{len(without)} runs have {why}, so no return curve (their throughput still counts in "
+                f"Table 5): {'; '.join(without)}"
             )
         self.normalizer = self._normalizer()
         self.end_step = self._end_steps()
@@ -287,12 +306,13 @@ class _Builder:
         ]
         if not panels:
             return
-        fig = figures.curve_figure(panels, "episode return", "Return per task, mean over runs with 95% CI")
+        kind = "evaluation return" if self.metric == "eval" else "training episode return"
+        fig = figures.curve_figure(panels, kind, f"{kind.capitalize()} per task, mean over runs with 95% CI")
         self._save_figure(
             fig,
             "fig2_task_curves",
             "Per-task return curves (paper Fig. 2 and 7)",
-            f"Training episode return (raw, not normalised) of the runs without overrides, interpolated on a "
+            f"{RETURNS[self.metric]}, raw (not normalised), of the runs without overrides, interpolated on a "
             f"{GRID_POINTS}-point step grid inside each run's own range (never extrapolated); line: mean "
             "over "
             f"runs, band: 95% stratified-bootstrap CI ({self.reps.curve} reps per point). Runs reaching each "
@@ -332,7 +352,8 @@ class _Builder:
             fig,
             "fig4_iqm",
             "IQM of normalised return against environment steps (paper Fig. 4)",
-            f"IQM over all runs and tasks of the panel of the {self.normalizer.label}, per step of a "
+            f"{RETURNS[self.metric]}: IQM over all runs and tasks of the panel of the "
+            f"{self.normalizer.label}, per step of a "
             f"{GRID_POINTS}-point grid (runs interpolated inside their own range only); band: 95% stratified-"
             f"bootstrap CI (rliable's resampling, {self.reps.curve} reps per point). Runs reaching each "
             "point: "
@@ -375,8 +396,7 @@ class _Builder:
             f"; left out for lack of finished runs of some algorithm: {', '.join(dropped)}" if dropped else ""
         )
         how = (
-            f"Final score of a run: its mean return over the last {FINAL_WINDOW:.0%} of the scenario's "
-            "steps, as "
+            f"Final score of a run: {FINAL[self.metric]}, as "
             f"{self.normalizer.label}; runs that stopped early are left out (listed in the warnings). Over "
             f"{scope}. "
         )
@@ -404,8 +424,7 @@ class _Builder:
             tables.Table(
                 "table_final_returns",
                 "Final return per task",
-                f"Mean final return (raw, last {FINAL_WINDOW:.0%} of steps) over the finished runs without "
-                "overrides, "
+                f"Mean final score (raw; {FINAL[self.metric]}) over the finished runs without overrides, "
                 f"95% bootstrap CI over runs ({self.reps.aggregate} reps), n = runs.",
                 pd.DataFrame(rows),
             )
@@ -752,6 +771,8 @@ REPORT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")  # sweep names joi
 def _check(options: ReportOptions) -> None:
     if options.normalize not in MODES:
         raise ReportError(f"--normalize {options.normalize!r}: must be one of {', '.join(MODES)}")
+    if options.metric not in METRICS:
+        raise ReportError(f"--metric {options.metric!r}: must be one of {', '.join(METRICS)}")
     if options.export is not None and options.export not in EXPORT_FORMATS:
         raise ReportError(f"--export {options.export!r}: must be one of {', '.join(EXPORT_FORMATS)}")
     if options.reps is not None and options.reps < 1:
@@ -859,9 +880,9 @@ def _write_index(out: Path, options: ReportOptions, data: ReportData, builder: _
         "- Bootstrap: stratified over runs within each task (rliable's resampling), 95% percentile "
         "intervals, "
         f"seed {options.seed}; reps: {builder.reps.describe()}",
+        f"- Returns: {RETURNS[options.metric]} (`--metric {options.metric}`)",
         f"- Step grid: {GRID_POINTS} points, runs interpolated only inside their own step range; final "
-        "score: mean "
-        f"return over the last {FINAL_WINDOW:.0%} of each scenario's steps",
+        f"score: {FINAL[options.metric]}",
         f"- Built in {result.seconds:.1f} s by `madpo report`",
         "",
     ]

@@ -37,6 +37,8 @@ IDENTITY_KEYS = frozenset({"algo", "env", "seed", "budget"})
 # Resolved-config values a study can vary (kept per run so defaults count as a value too).
 STUDY_KEYS = ("algo.incentive", "algo.lam", "algo.sigma", "algo.order")
 RETURN_METRIC = "episode/" + metrics.RETURN
+EVAL_METRIC = metrics.EVAL_RETURN  # the eval topic's fields already carry its name: "eval/return"
+METRICS = ("eval", "train")  # what a report's returns are: deterministic evaluations, or training episodes
 PARALLEL_MIN_CELLS = 16  # cells per worker process below which reading stays in-process
 _CATEGORICAL = frozenset({"sweep", "cell", "algorithm", "scenario", "overrides", "topic", "metric"})
 TIDY_COLUMNS = (
@@ -235,7 +237,8 @@ def _tidy_rows(records: dict[str, list[dict[str, Any]]]) -> _Rows | None:
                 continue
             column = _column(recs, key)
             if column is not None:
-                names.append(key if topic == TOPIC_ITERATION else f"{topic}/{key}")
+                plain = topic == TOPIC_ITERATION or key.startswith(f"{topic}/")
+                names.append(key if plain else f"{topic}/{key}")
                 columns.append(column)
         if not columns:
             continue
@@ -416,36 +419,42 @@ def load_sweeps(results_dir: Path, sweeps: list[str]) -> ReportData:
 
 @dataclass
 class Curve:
-    """One run's return against env steps (mean of the episodes that finished at each step)."""
+    """One run's return against env steps: its evaluations' mean returns (metric "eval"), or the mean of
+    the training episodes that finished at each step ("train")."""
 
     run: RunRecord
     steps: np.ndarray
     values: np.ndarray
     logged_to: float  # the furthest env step the run logged anything at (episodes end more rarely)
+    metric: str = "train"
 
     @property
     def last_step(self) -> float:
         return float(self.steps[-1])
 
 
-def return_curves(data: ReportData) -> dict[str, Curve]:
-    """run key -> its return curve, from episode records (iteration-record means when a run has none)."""
+def return_curves(data: ReportData, metric: str = "eval") -> dict[str, Curve]:
+    """run key -> its return curve. metric "eval": the deterministic evaluations (eval topic); "train":
+    the training episodes (iteration-record means when a run has no episode records)."""
+    if metric not in METRICS:
+        raise ValueError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}")
     tidy = data.tidy
     curves: dict[str, Curve] = {}
     if tidy.empty:
         return curves
     by_key = {(run.sweep, run.cell): run for run in data.runs}
     logged_to = tidy.groupby(["sweep", "cell"], observed=True)["step"].max().to_dict()
-    wanted = tidy[tidy["metric"].isin([RETURN_METRIC, metrics.EPISODE_RETURN])]
+    names = [EVAL_METRIC] if metric == "eval" else [RETURN_METRIC, metrics.EPISODE_RETURN]
+    wanted = tidy[tidy["metric"].isin(names)]
     wanted = wanted[np.isfinite(wanted["value"].to_numpy(dtype=float))]
-    for (sweep, cell, metric), rows in wanted.groupby(["sweep", "cell", "metric"], observed=True, sort=False):
+    for (sweep, cell, name), rows in wanted.groupby(["sweep", "cell", "metric"], observed=True, sort=False):
         run = by_key[(sweep, cell)]
-        if metric == metrics.EPISODE_RETURN and run.key in curves:
+        if name == metrics.EPISODE_RETURN and run.key in curves:
             continue  # episode records win
         means = rows.groupby("step", sort=True)["value"].mean()
         steps = means.index.to_numpy(dtype=float)
         end = max(float(logged_to[(sweep, cell)]), float(steps[-1]))
-        curves[run.key] = Curve(run, steps, means.to_numpy(dtype=float), end)
+        curves[run.key] = Curve(run, steps, means.to_numpy(dtype=float), end, metric)
     return curves
 
 
@@ -466,9 +475,12 @@ def align(curves: list[Curve], grid: np.ndarray) -> np.ndarray:
 
 
 def final_score(curve: Curve, end_step: float, window: float, tolerance: float = 0.01) -> float:
-    """Mean return of the episodes that ended in the last `window` share of [0, end_step] (the last
-    episode's when none did); NaN when the run stopped logging more than `tolerance` of end_step early."""
+    """A run's final score: its last evaluation (metric "eval"), or the mean return of the training
+    episodes that ended in the last `window` share of [0, end_step] (the last episode's when none did);
+    NaN when the run stopped logging more than `tolerance` of end_step early."""
     if curve.logged_to < end_step * (1.0 - tolerance):
         return math.nan
+    if curve.metric == "eval":
+        return float(curve.values[-1])
     inside = curve.steps >= end_step * (1.0 - window)
     return float(np.mean(curve.values[inside])) if inside.any() else float(curve.values[-1])

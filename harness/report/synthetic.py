@@ -18,7 +18,7 @@ import yaml
 
 from harness.report.normalize import load_reference_scores
 from madpo import metrics
-from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION
+from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION
 
 STEPS_PER_ITERATION = 4000  # the paper's batch: 20 envs x 200 steps
 SKILL = {"madpo": 0.8, "happo": 0.6, "hatrpo": 0.55, "mappo": 0.5, "a2po": 0.58}
@@ -38,8 +38,10 @@ def write_run(
     budget_iterations: int | None = None,
     close: bool = True,
     flush_every: int = 0,
+    eval_interval: int = 5,
 ) -> Path:
-    """One cell directory with `iterations` iteration records and one episode record per iteration.
+    """One cell directory with `iterations` iteration records and one episode record per iteration, and
+    an evaluation record every `eval_interval` iterations and after the last (0: none), as the trainer.
 
     `flush_every` k > 0 flushes the log every k iterations (as the trainer does each iteration), so a
     truncated file keeps its earlier chunks; `close=False` leaves it without a footer, like a crash."""
@@ -121,6 +123,19 @@ def write_run(
             TOPIC_EPISODE,
             {metrics.ITERATION: k, metrics.ENV_STEPS: steps, metrics.RETURN: ret, metrics.LENGTH: 1000},
         )
+        if eval_interval and (k % eval_interval == 0 or k + 1 == iterations):
+            # deterministic evaluation: the curve itself, less noisy than the training episodes
+            mean = float(returns[k] + rng.normal(0, 0.02) * (high - low))
+            sink.write(
+                TOPIC_EVAL,
+                {
+                    metrics.ITERATION: k,
+                    metrics.ENV_STEPS: steps,
+                    metrics.EVAL_RETURN: mean,
+                    metrics.EVAL_EPISODES: 20,
+                    metrics.EVAL_LENGTH: 1000.0,
+                },
+            )
         if flush_every and (k + 1) % flush_every == 0:
             sink.flush()
     if close:
