@@ -26,6 +26,7 @@ from pathlib import Path
 from madpo import metrics as M
 from madpo.algos import registered
 from madpo.config import compose_config
+from madpo.evaluate import Evaluator
 from madpo.train import build, run_iteration, versions
 
 SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
@@ -50,6 +51,7 @@ def bench_scenario(
         venv, algo, collector = build(cfg)
         collector.set_current(*venv.reset())
         runs[name] = (cfg, venv, algo, collector, {"wall": [], "cpu": [], "rollout": [], "update": []})
+    evaluation = {}
     try:
         for iteration in range(iterations + 1):
             for cfg, _, algo, collector, times in runs.values():
@@ -61,6 +63,7 @@ def bench_scenario(
                 times["cpu"].append(time.process_time() - cpu0)
                 times["rollout"].append(diagnostics[M.ROLLOUT_TIME])
                 times["update"].append(diagnostics[M.UPDATE_TIME])
+        evaluation = time_evaluation(*runs["happo"][:3])
     finally:
         for _, venv, _, _, _ in runs.values():
             venv.close()
@@ -88,7 +91,28 @@ def bench_scenario(
         row["pooled_vs_happo"] = (pooled_rollout + row["update_wall_s"]) / (
             pooled_rollout + out["happo"]["update_wall_s"]
         )
+    if evaluation:
+        # evaluation on vs off: an evaluation's time spread over the iterations between two of them
+        per_iteration = evaluation["seconds"] / evaluation["interval"]
+        out["happo"]["eval_s"] = evaluation["seconds"]
+        out["happo"]["eval_cost"] = (out["happo"]["iteration_wall_s"] + per_iteration) / out["happo"][
+            "iteration_wall_s"
+        ]
     return out
+
+
+def time_evaluation(cfg, venv, algo) -> dict[str, float]:
+    """One evaluation at the paper budget's settings (HARL: 20 episodes on 10 copies, every 25
+    iterations) with HAPPO's policies after the measured iterations."""
+    paper = compose_config(["algo=happo", f"env={cfg.env.name}", "budget=paper", "torch_threads=1"])
+    evaluator = Evaluator(paper, algo.spec)
+    try:
+        t0 = time.perf_counter()
+        result = evaluator.evaluate(algo.actors, 0)
+        seconds = time.perf_counter() - t0
+    finally:
+        evaluator.close()
+    return {"seconds": seconds, "interval": paper.eval.interval, "steps": float(sum(result.lengths))}
 
 
 def main() -> None:
@@ -137,6 +161,12 @@ def main() -> None:
                 f"{row['rollout_wall_s']:>10.3f} {row['update_wall_s']:>9.3f} "
                 f"{row['wall_vs_happo']:>10.2f}x {row['cpu_vs_happo']:>9.2f}x "
                 f"{row['pooled_vs_happo']:>12.2f}x"
+            )
+        happo = results[scenario]["happo"]
+        if "eval_cost" in happo:
+            print(
+                f"  evaluation (20 episodes on 10 copies, every 25 iterations): {happo['eval_s']:.1f} s "
+                f"each; {scenario} HAPPO with / without evaluation: {happo['eval_cost']:.2f}x"
             )
     checks = {}
     if "madpo" in algorithms:
