@@ -105,7 +105,7 @@ def time_evaluation(cfg, venv, algo) -> dict[str, float]:
     """One evaluation at the paper budget's settings (HARL: 20 episodes on 10 copies, every 25
     iterations) with HAPPO's policies after the measured iterations."""
     paper = compose_config(["algo=happo", f"env={cfg.env.name}", "budget=paper", "torch_threads=1"])
-    evaluator = Evaluator(paper, algo.spec)
+    evaluator = Evaluator(paper)
     try:
         t0 = time.perf_counter()
         result = evaluator.evaluate(algo.actors, 0)

@@ -5,14 +5,21 @@ A command parses its arguments and calls a library function; it holds no logic i
 
 from __future__ import annotations
 
+import ctypes.util
 import importlib
+import os
 import pkgutil
 from typing import Annotated
 
 import typer
 
-import harness.commands
-import madpo
+# `madpo eval --video` renders offscreen. MuJoCo picks its OpenGL backend once, when it is imported; on a
+# machine without a display the one that works is EGL (Mesa's, from Debian's libegl1 libegl-mesa0).
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and ctypes.util.find_library("EGL"):
+    os.environ["MUJOCO_GL"] = "egl"
+
+import harness.commands  # noqa: E402 -- after the backend choice above
+import madpo  # noqa: E402
 
 app = typer.Typer(
     name="madpo",

@@ -212,6 +212,7 @@ BOUNDS: dict[str, Bound] = {
     "budget.checkpoint_every": COUNT,
     "log.checkpoint_every": COUNT,
     "log.flush_seconds": NONNEGATIVE,
+    "log.keep_checkpoints": Bound(integer=True, low=0),  # 0: keep no policy snapshots
     "budget.eval_interval": Bound(integer=True, low=0),  # 0: no evaluation
     "budget.eval_episodes": COUNT,
     "eval.interval": Bound(integer=True, low=0),

@@ -6,6 +6,10 @@ seed, a stream of their own and the iteration, so they are apart from the traini
 evaluation is a function of the policies alone: it draws from no generator the training uses, so it
 leaves training bit-identical, and a run resumed from a checkpoint repeats it exactly.
 
+At every evaluation the trainer also keeps the policies it evaluated (`save_policies`: the newest
+`log.keep_checkpoints` of them under run_dir/policies/), so `madpo eval` can replay a run's earlier
+policies and not only its last checkpoint.
+
 Each copy plays its share of the episodes (episodes / copies, the remainder to the first copies) and
 its later episodes are ignored. HARL instead counts the first episodes to finish on any copy, which
 favours short episodes when some terminate early.
@@ -13,19 +17,25 @@ favours short episodes when some terminate early.
 
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from madpo import envs
+from madpo import checkpoint, envs
 from madpo import metrics as M
-from madpo.algos.base import Diverged, EnvSpec
+from madpo.algos.base import Diverged
 from madpo.nets import GaussianActor, StackedActors, non_finite_actions
 from madpo.observations import Observations
 
+POLICIES = "policies"  # run_dir/policies/iteration_000025.pt: the policies evaluated after iteration 25
+POLICY_FORMAT = 1
+_POLICY_FILE = re.compile(r"^iteration_(\d{6,})\.pt$")
 EVAL_STREAM = 0x6576616C  # "eval": the seed stream of evaluation copies, apart from the training copies'
 
 
@@ -66,7 +76,7 @@ class Evaluation:
 class Evaluator:
     """The run's evaluation copies; `evaluate(actors, iteration)` plays one evaluation on them."""
 
-    def __init__(self, cfg: DictConfig, spec: EnvSpec, episodes: int | None = None):
+    def __init__(self, cfg: DictConfig, episodes: int | None = None):
         env = cfg.env
         self.episodes = int(cfg.eval.episodes if episodes is None else episodes)
         if self.episodes < 1:
@@ -82,13 +92,18 @@ class Evaluator:
             max_episode_steps=env.max_episode_steps,
             action_map=cfg.train.action_map,
         )
-        self.current = Observations(self.venv, spec.obs_dim, spec.state_dim, cfg.train.obs_standardize)
+        obs_dim = max(self.venv.obs_dims)  # zero-padded to the largest, as the rollout's
+        self.current = Observations(self.venv, obs_dim, self.venv.state_dim, cfg.train.obs_standardize)
         self.lr_hint = f"train.actor_lr={cfg.train.actor_lr:g}"
         # copy i plays quota[i] episodes
         self.quota = [self.episodes // n_envs + (i < self.episodes % n_envs) for i in range(n_envs)]
 
-    def evaluate(self, actors: list[GaussianActor], iteration: int) -> Evaluation:
-        """Play every copy's share of episodes with each agent's mean action."""
+    def evaluate(
+        self, actors: list[GaussianActor], iteration: int, on_step: Callable[[], None] | None = None
+    ) -> Evaluation:
+        """Play every copy's share of episodes with each agent's mean action.
+
+        `on_step` is called after every step while copy 0 still plays its share (madpo eval's video)."""
         policy = StackedActors(actors)
         self.current.set_current(*self.venv.reset(seed=eval_seed(self.seed, iteration)))
         found: list[list[tuple[float, int]]] = [[] for _ in self.quota]
@@ -101,6 +116,8 @@ class Evaluator:
                     raise Diverged(non_finite_actions(actors, obs, mean, policy.std, self.lr_hint))
                 step = self.venv.step(list(mean.numpy()))
                 self.current.set_current(step.obs, step.state)
+                if on_step is not None and len(found[0]) < self.quota[0]:
+                    on_step()
                 for copy, ret, length in step.episodes:
                     if len(found[copy]) < self.quota[copy]:
                         found[copy].append((ret, length))
@@ -110,3 +127,46 @@ class Evaluator:
 
     def close(self) -> None:
         self.venv.close()
+
+
+def policy_path(run_dir: Path, iteration: int) -> Path:
+    return Path(run_dir) / POLICIES / f"iteration_{iteration:06d}.pt"
+
+
+def saved_policies(run_dir: Path) -> dict[int, Path]:
+    """iteration -> file of every policy snapshot kept in run_dir, oldest first."""
+    folder = Path(run_dir) / POLICIES
+    found = {}
+    if folder.is_dir():
+        for path in folder.iterdir():
+            match = _POLICY_FILE.match(path.name)
+            if match:
+                found[int(match.group(1))] = path
+    return dict(sorted(found.items()))
+
+
+def save_policies(
+    run_dir: Path, iteration: int, env_steps: int, actors: list[GaussianActor], keep: int
+) -> None:
+    """Keep the agents' actors after `iteration` (weights only, with a digest), and only the newest `keep`."""
+    if keep < 1:
+        return
+    path = policy_path(run_dir, iteration)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": POLICY_FORMAT,
+        "iteration": iteration,
+        "env_steps": env_steps,
+        "actors": [actor.state_dict() for actor in actors],
+    }
+    checkpoint.save(path, payload)
+    for old in list(saved_policies(run_dir).values())[:-keep]:
+        old.unlink(missing_ok=True)
+
+
+def load_policies(path: Path) -> dict[str, Any]:
+    """A snapshot written by `save_policies`; CheckpointError (one line) when damaged or not one."""
+    payload = checkpoint.load(path)
+    if payload.get("format") != POLICY_FORMAT or not isinstance(payload.get("actors"), list):
+        raise checkpoint.CheckpointError(f"{path}: not a madpo policy snapshot of format {POLICY_FORMAT}")
+    return payload

@@ -28,7 +28,7 @@ from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
 from madpo.algos.base import Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
-from madpo.evaluate import Evaluator, is_due
+from madpo.evaluate import Evaluator, is_due, save_policies
 from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
 from madpo.observations import Observations
 from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MetricSink
@@ -189,7 +189,7 @@ def train_run(
     evaluator = None
     try:
         if cfg.eval.interval > 0:
-            evaluator = Evaluator(cfg, algo.spec)
+            evaluator = Evaluator(cfg)
         start = 0
         if payload is None:
             collector.set_current(*venv.reset())
@@ -309,6 +309,7 @@ def _loop(
                 sink.flush()
                 raise TrainingError(f"iteration {iteration}, evaluation: {exc}") from None
             sink.write(TOPIC_EVAL, evaluation.record(iteration, env_steps, time.perf_counter() - t_eval))
+            save_policies(run_dir, iteration, env_steps, algo.actors, cfg.log.keep_checkpoints)
         sink.flush()
         if (iteration + 1) % cfg.log.checkpoint_every == 0 or iteration + 1 == n_iterations:
             checkpoint.save(

@@ -69,7 +69,7 @@ def test_each_copy_plays_its_share_with_the_mean_action(fake_env: None, monkeypa
     cfg = compose_config(["algo=happo", *TINY, "eval.episodes=5", "eval.n_envs=2"])
     venv, algo, _ = build(cfg)
     venv.close()
-    evaluator = Evaluator(cfg, algo.spec)
+    evaluator = Evaluator(cfg)
     assert evaluator.venv.n_envs == 2 and evaluator.quota == [3, 2]
     sent = []
     step = evaluator.venv.step
@@ -77,7 +77,7 @@ def test_each_copy_plays_its_share_with_the_mean_action(fake_env: None, monkeypa
     first = evaluator.evaluate(algo.actors, 3)
     assert len(first.returns) == len(first.lengths) == 5
     # the first actions sent are the actors' means at the first observations of a reset with that seed
-    fresh = Evaluator(cfg, algo.spec)
+    fresh = Evaluator(cfg)
     fresh.current.set_current(*fresh.venv.reset(seed=eval_seed(cfg.seed, 3)))
     with torch.no_grad():
         for i, actor in enumerate(algo.actors):

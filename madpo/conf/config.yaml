@@ -46,3 +46,5 @@ eval:
 log:
   checkpoint_every: ${budget.checkpoint_every}   # iterations between checkpoints
   flush_seconds: 2.0    # an MCAP chunk is closed at least this often, so a SIGKILL loses at most this much
+  # the policies of the newest this many evaluations are kept in run_dir/policies/ for `madpo eval`
+  keep_checkpoints: 5

@@ -1,0 +1,58 @@
+"""`madpo eval RUN_DIR`: replay a trained run's policies deterministically, optionally into a video."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from harness.cli import app
+from harness.console import console, fail
+
+
+@app.command("eval")
+def eval_run(
+    run_dir: Annotated[Path, typer.Argument(help="A run directory (madpo train's, or a sweep's cell)")],
+    checkpoint: Annotated[
+        int | None,
+        typer.Option(
+            "--checkpoint",
+            help="Play the policies kept at this iteration's evaluation (default: the newest)",
+        ),
+    ] = None,
+    episodes: Annotated[
+        int | None, typer.Option(help="Episodes to play (default: the run's eval.episodes)")
+    ] = None,
+    video: Annotated[
+        Path | None, typer.Option(help="Render copy 0's episodes into this MP4 (MuJoCo offscreen, EGL)")
+    ] = None,
+) -> None:
+    """Play deterministic episodes (each agent's mean action) with a run's policies; print their returns."""
+    from madpo.playback import PlaybackError, evaluate_run  # torch and MuJoCo only for this command
+
+    if not run_dir.is_dir():
+        fail(f"{run_dir}: not a directory; give a run directory (made by madpo train or a sweep)")
+    if video is not None and video.suffix.lower() != ".mp4":
+        fail(f"--video {video}: give a file name ending in .mp4")
+    try:
+        played = evaluate_run(run_dir, iteration=checkpoint, episodes=episodes, video=video)
+    except PlaybackError as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"{exc.filename or video}: {exc.strerror or exc}")
+    returns = played.evaluation.returns
+    mean = sum(returns) / len(returns)
+    spread = math.sqrt(sum((r - mean) ** 2 for r in returns) / len(returns))
+    which = "last checkpoint" if played.iteration < 0 else f"iteration {played.iteration}"
+    console.print(f"policies: {which} ({played.source})", highlight=False, soft_wrap=True)
+    for k, (ret, length) in enumerate(zip(returns, played.evaluation.lengths, strict=True), 1):
+        console.print(f"episode {k}: return {ret:.1f}, length {length}", highlight=False, soft_wrap=True)
+    console.print(
+        f"mean return {mean:.1f} +- {spread:.1f} over {len(returns)} episodes",
+        highlight=False,
+        soft_wrap=True,
+    )
+    if video is not None:
+        console.print(f"wrote {video}: {played.frames} frames", highlight=False, soft_wrap=True)

@@ -1,0 +1,122 @@
+"""`madpo eval`: a run's kept policies replay its logged evaluations; videos have real frames."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fake_vec_env import make_fake_vec_env
+
+import madpo.envs
+from madpo import metrics as M
+from madpo.config import compose_config, to_yaml
+from madpo.evaluate import policy_path, saved_policies
+from madpo.playback import PlaybackError, evaluate_run
+from madpo.sink import TOPIC_EVAL, MemorySink
+from madpo.train import train_run
+
+TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=600"]
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def fake_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(madpo.envs, "make_vec_env", make_fake_vec_env, raising=False)
+
+
+def trained(run_dir: Path, *overrides: str) -> MemorySink:
+    cfg = compose_config([*TINY, "eval.interval=1", *overrides])
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.yaml").write_text(to_yaml(cfg))  # as madpo train and the sweep runner write it
+    sink = MemorySink()
+    train_run(cfg, run_dir, sink)
+    return sink
+
+
+@pytest.mark.parametrize("algo", ["happo", "mappo"])
+def test_kept_policies_replay_the_evaluations_the_run_logged(
+    algo: str, tmp_path: Path, fake_env: None
+) -> None:
+    sink = trained(tmp_path / "run", f"algo={algo}", "log.keep_checkpoints=3")
+    assert list(saved_policies(tmp_path / "run")) == [3, 4, 5]  # the newest three evaluations
+    logged = {r[M.ITERATION]: r[M.EVAL_RETURN] for r in sink.records[TOPIC_EVAL]}
+    for iteration in (3, 5):
+        played = evaluate_run(tmp_path / "run", iteration=iteration)
+        assert played.iteration == iteration
+        assert np.mean(played.evaluation.returns) == pytest.approx(logged[iteration], rel=1e-12)
+    last = evaluate_run(tmp_path / "run")  # default: the last checkpoint (iteration 5)
+    assert last.iteration == 5 and last.source.name == "checkpoint.pt"
+    assert np.mean(last.evaluation.returns) == pytest.approx(logged[5], rel=1e-12)
+    assert len(evaluate_run(tmp_path / "run", episodes=3).evaluation.returns) == 3
+
+
+def test_playback_errors_are_one_line_and_name_what_is_wrong(tmp_path: Path, fake_env: None) -> None:
+    trained(tmp_path / "run", "algo=happo", "log.keep_checkpoints=2")
+    with pytest.raises(PlaybackError, match=r"no policies kept for iteration 1 \(kept: 4, 5; log\.keep_"):
+        evaluate_run(tmp_path / "run", iteration=1)
+    with pytest.raises(PlaybackError, match="--episodes 0: must be at least 1"):
+        evaluate_run(tmp_path / "run", episodes=0)
+    policy_path(tmp_path / "run", 4).write_bytes(b"madpo-checkpoint sha256=00\nxx")
+    with pytest.raises(PlaybackError, match=r"iteration_000004\.pt: damaged"):
+        evaluate_run(tmp_path / "run", iteration=4)
+    with pytest.raises(PlaybackError, match="no config.yaml; give a run directory"):
+        evaluate_run(tmp_path)
+    (tmp_path / "bare").mkdir()
+    (tmp_path / "bare" / "config.yaml").write_text(to_yaml(compose_config(TINY)))
+    with pytest.raises(PlaybackError, match="no checkpoint.pt and no kept policies to play"):
+        evaluate_run(tmp_path / "bare")
+
+
+def test_no_policies_are_kept_when_asked_for_none(tmp_path: Path, fake_env: None) -> None:
+    trained(tmp_path / "run", "algo=happo", "log.keep_checkpoints=0")
+    assert saved_policies(tmp_path / "run") == {}
+
+
+@pytest.mark.slow
+def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
+    """The command line end to end on HalfCheetah: a short run, then `madpo eval --video`. MuJoCo renders
+    offscreen with EGL (Mesa's, on these machines), so this needs no display and no GPU."""
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    env.pop("DISPLAY", None)
+    code = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
+    overrides = [
+        "algo=happo",
+        "env=HalfCheetah-6x1",
+        "train.n_envs=2",
+        "train.rollout_steps=20",
+        "budget.total_steps=40",
+        "env.max_episode_steps=25",
+    ]
+    train = subprocess.run(
+        [sys.executable, "-c", code, "train", *overrides, "--run-dir", str(run_dir)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert train.returncode == 0, train.stderr
+    video = tmp_path / "episode.mp4"
+    played = subprocess.run(
+        [sys.executable, "-c", code, "eval", str(run_dir), "--episodes", "1", "--video", str(video)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert played.returncode == 0, played.stderr
+    assert "episode 1: return" in played.stdout and "length 25" in played.stdout
+    assert f"wrote {video}: 25 frames" in played.stdout
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(video)  # its len() is inf: list(reader) would try to preallocate that
+    frames = np.stack([frame for frame in reader])  # noqa: C416
+    assert frames.shape == (25, 480, 640, 3)
+    assert all(frame.std() > 20 for frame in frames)  # a floor, a sky and a robot, not one flat colour
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the robot moved
