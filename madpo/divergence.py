@@ -299,7 +299,9 @@ class _CurrentSideTerms(torch.autograd.Function):
             need_b = ctx.needs_input_grad[4 + k]
             (weight_pq, weight_qp), log_pq, log_qp = weights[k], log_cross[2 * k], log_cross[2 * k + 1]
             fixed = 0.0 if log_fixed is None else log_fixed
-            if min(log_pp, log_pq, log_qp) <= _LOG_LINEAR_FLOOR:
+            # `not >` catches nan too: a term's float32 weights can sum to 1 + 1e-7, so when all its
+            # kernels underflow (actions at opposite corners at a small sigma) M - 1 < -1 and log1p is nan.
+            if not all(log > _LOG_LINEAR_FLOOR for log in (log_pp, log_pq, log_qp)):
                 value, grad_a, grad_b = _current_side_terms_by_log(
                     a, b, scale, (weight_pp, weight_pq, weight_qp), need_a, need_b
                 )

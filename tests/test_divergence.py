@@ -10,6 +10,7 @@ import torch
 from madpo.divergence import (
     LinearGaussianPolicy,
     conditional_cs_divergence,
+    conditional_cs_divergences,
     conditional_cs_limit,
     eq11_reference,
     gaussian_cs_divergence,
@@ -101,6 +102,29 @@ def test_estimator_is_the_literal_eq11_when_the_kernels_are_tiny():
     torch.testing.assert_close(conditional_cs_divergence(sp, ap, sq, aq, 0.2), expected, rtol=1e-9, atol=0)
     single = conditional_cs_divergence(sp.float(), ap.float(), sq.float(), aq.float(), 0.2)
     torch.testing.assert_close(single.double(), expected, rtol=1e-5, atol=0)
+
+
+def test_underflowing_kernels_with_weights_rounded_above_one_give_the_log_space_estimate():
+    """Seen on Ant-4x2 at sigma 0.3 (the sigma map, seed 2, iteration 65): the current policy's actions
+    at one corner of the box, the preceding agent's at the opposite one, so every cross kernel is
+    exp(-44) and expm1 gives -1; the float32 weights summed to 1 + 1.2e-7, M - 1 to -1.0000001, and
+    log1p returned nan instead of sending the term to the float64 log-space path."""
+    n = 16
+    states = torch.randn(n, 3, generator=torch.Generator().manual_seed(0))
+    grams = state_grams(states, states, 0.3)
+    nudge = 1.0 + 2.4e-7  # what float32 rounding of the normalised weights left over
+    grams = grams._replace(weight_pq=grams.weight_pq * nudge, weight_qp=grams.weight_qp * nudge)
+    assert float((-grams.weight_pq).sum()) < -1.0
+    current = torch.ones(n, 2, requires_grad=True)
+    fixed = -torch.ones(n, 2)
+    grams = with_fixed_term(grams, fixed)
+    (value,) = conditional_cs_divergences(states, current, [(states, fixed, grams)], 0.3)
+    # float64 log space: log M_pq = log M_qp = log(sum w) - 8 / (2 * 0.3^2); the own terms are 0
+    log_cross = math.log(float(grams.weight_pq.double().sum())) - 8.0 / 0.18
+    assert torch.isfinite(value)
+    assert value.item() == pytest.approx(-2 * log_cross, rel=1e-5)
+    value.backward()
+    assert torch.isfinite(current.grad).all()
 
 
 def test_estimator_stays_finite_where_the_literal_form_underflows():
