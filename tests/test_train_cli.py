@@ -60,10 +60,15 @@ def test_bad_input_is_one_line_and_starts_nothing(
 
 def test_a_run_dir_holding_another_config_is_left_alone(tmp_path: Path, fake_env: None) -> None:
     assert invoke("algo=happo", *TINY, "--run-dir", str(tmp_path)).exit_code == 0
-    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    def files() -> dict[str, bytes]:  # every file under the run dir, the kept policies/ included
+        return {str(p.relative_to(tmp_path)): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+
+    before = files()
+    assert any(name.startswith("policies/") for name in before)
     result = invoke("algo=mappo", *TINY, "--run-dir", str(tmp_path))
     assert result.exit_code == 2 and "holds a run with a different config" in result.output
-    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+    assert files() == before
 
 
 def test_a_nan_stops_the_command_with_the_iteration_named(tmp_path: Path, fake_env: None) -> None:
