@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -172,6 +173,12 @@ def test_end_to_end_real_cells_through_the_cli(tmp_path: Path) -> None:
     cli = CliRunner()
     run = cli.invoke(app, ["sweep", str(path), "--workers", "2", "--results-dir", str(results)])
     assert run.exit_code == 0, run.output
+    # the closing summary: what finished, how long it took, and the command that reports it
+    assert re.search(
+        rf"sweep real finished in \S+: 2 of 2 cells done, 0 failed; report: madpo report real "
+        rf"--results-dir {re.escape(str(results))}",
+        " ".join(run.output.split()),
+    ), run.output
     cell_dirs = runstate.cell_dirs(results / "real")
     assert len(cell_dirs) == 2
     for cell_dir in cell_dirs:

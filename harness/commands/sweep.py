@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import signal
+import time
 from pathlib import Path
 from types import FrameType
 from typing import Annotated
@@ -15,7 +16,7 @@ from harness import sweep as sweeps
 from harness.cli import app
 from harness.console import console, fail, fail_unwritable
 from harness.executors import EXECUTORS, ExecutorError, make_executor
-from harness.progress import LiveView, read_snapshot, summary_line
+from harness.progress import LiveView, format_duration, read_snapshot, summary_line
 
 
 def _interrupt_on_sigterm(signum: int, frame: FrameType | None) -> None:
@@ -87,6 +88,7 @@ def sweep_command(
         )
         return
     previous = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
+    started = time.monotonic()
     try:
         with LiveView(root, console) as view:
             sweeps.run_cells(plans, runner, on_tick=view.tick)
@@ -105,6 +107,17 @@ def sweep_command(
         signal.signal(signal.SIGTERM, previous)
     snapshot = read_snapshot(root)
     failed = [row for row in snapshot.rows if row.status == "failed"]
+    done = sum(row.status == "done" for row in snapshot.rows)
+    report = f"madpo report {spec.name}" + (
+        "" if results_dir == Path("results") else f" --results-dir {results_dir}"
+    )
+    console.print(
+        f"sweep {spec.name} finished in {format_duration(time.monotonic() - started)}: {done} of "
+        f"{len(snapshot.rows)} cells done, {len(failed)} failed; report: {report}",
+        markup=False,
+        highlight=False,
+        soft_wrap=True,
+    )
     if failed:
         console.print(
             f"{len(failed)} cells failed (errors in their state.json); "
