@@ -3,6 +3,7 @@ rerun failed only when asked, a locked cell is left to its holder; status and ls
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -168,3 +169,20 @@ def test_status_and_ls_read_the_sweep_from_disk(tmp_path: Path, monkeypatch: pyt
     assert "no sweep 'nope' under" in unknown.output and "sweeps there: fake" in unknown.output
     empty = cli.invoke(app, ["ls", "--results-dir", str(tmp_path / "none")])
     assert empty.exit_code == 0 and "no sweeps under" in empty.output
+    # --watch keeps watching while a cell is pending, and stops by itself once none is left to run
+    watched: list[int] = []
+
+    def run_the_last_cell(seconds: float) -> None:  # the watch's refresh pause (and the runner's)
+        watched.append(1)
+        if len(watched) == 2:
+            run_all(plans[2:])
+        if len(watched) > 100:  # a watch that never stops: Ctrl-C it, and the assertions below fail
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(time, "sleep", run_the_last_cell)
+    watch = cli.invoke(app, ["status", "fake", "--results-dir", results, "--watch"])
+    assert watch.exit_code == 0, watch.output
+    assert "nothing left to run: sweep fake: 3 cells: 2 done, 0 running, 1 failed, 0 pending" in " ".join(
+        watch.output.split()
+    )
+    assert len(watched) >= 2  # it refreshed while the cell was pending

@@ -13,7 +13,7 @@ from rich.live import Live
 from harness import runstate
 from harness.cli import app
 from harness.console import console, fail
-from harness.progress import list_sweeps, read_snapshot, render
+from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, summary_line
 
 
 def find_sweep_dir(sweep: str, results_dir: Path) -> Path:
@@ -49,7 +49,9 @@ def status_command(
     show_all: Annotated[
         bool, typer.Option("--all", help="List every cell, not only running and failed ones")
     ] = False,
-    watch: Annotated[bool, typer.Option(help="Keep refreshing until Ctrl-C")] = False,
+    watch: Annotated[
+        bool, typer.Option(help="Keep refreshing until no cell is running or pending (or Ctrl-C)")
+    ] = False,
 ) -> None:
     """Cells done / running / failed / pending, running cells' steps and steps/s, and the ETA."""
     root = find_sweep_dir(sweep, results_dir)
@@ -57,10 +59,18 @@ def status_command(
     if not watch:
         console.print(render(read_snapshot(root), show_all=show_all), soft_wrap=True)
         return
+    snapshot = read_snapshot(root)
     try:
-        with Live(render(read_snapshot(root), show_all), console=console, refresh_per_second=1) as live:
-            while True:
+        with Live(render(snapshot, show_all), console=console, refresh_per_second=1) as live:
+            while not finished(snapshot):
                 time.sleep(1.0)
-                live.update(render(read_snapshot(root), show_all))
+                snapshot = read_snapshot(root)
+                live.update(render(snapshot, show_all))
     except KeyboardInterrupt:
-        pass
+        return
+    console.print(f"nothing left to run: {summary_line(snapshot)}", markup=False, soft_wrap=True)
+
+
+def finished(snapshot: SweepSnapshot) -> bool:
+    """No cell is running or waiting to run: watching shows nothing new."""
+    return not any(row.status in ("running", "pending") for row in snapshot.rows)
