@@ -57,14 +57,22 @@ class Evaluation:
     returns: list[float]
     lengths: list[int]
 
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def return_std(self) -> float:
+        return float(np.std(self.returns))
+
     def record(self, iteration: int, env_steps: int, seconds: float) -> dict[str, Any]:
         """The eval-topic record: return statistics over the episodes, their mean length, the time."""
         returns = np.asarray(self.returns)
         return {
             M.ITERATION: iteration,
             M.ENV_STEPS: env_steps,
-            M.EVAL_RETURN: float(returns.mean()),
-            M.EVAL_RETURN_STD: float(returns.std()),
+            M.EVAL_RETURN: self.mean_return,
+            M.EVAL_RETURN_STD: self.return_std,
             M.EVAL_RETURN_MIN: float(returns.min()),
             M.EVAL_RETURN_MAX: float(returns.max()),
             M.EVAL_LENGTH: float(np.mean(self.lengths)),

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fake_vec_env import make_fake_vec_env
+from madpo_process import run_madpo
 
 import madpo.envs
 from madpo import metrics as M
@@ -20,7 +19,6 @@ from madpo.sink import TOPIC_EVAL, MemorySink
 from madpo.train import train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=600"]
-REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -83,7 +81,6 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     env = {**os.environ, "MUJOCO_GL": "egl"}
     env.pop("DISPLAY", None)
-    code = "import sys; from harness.cli import main; sys.argv = ['madpo', *sys.argv[1:]]; main()"
     overrides = [
         "algo=happo",
         "env=HalfCheetah-6x1",
@@ -92,24 +89,10 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
         "budget.total_steps=40",
         "env.max_episode_steps=25",
     ]
-    train = subprocess.run(
-        [sys.executable, "-c", code, "train", *overrides, "--run-dir", str(run_dir)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    train = run_madpo(["train", *overrides, "--run-dir", str(run_dir)], env=env)
     assert train.returncode == 0, train.stderr
     video = tmp_path / "episode.mp4"
-    played = subprocess.run(
-        [sys.executable, "-c", code, "eval", str(run_dir), "--episodes", "1", "--video", str(video)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    played = run_madpo(["eval", str(run_dir), "--episodes", "1", "--video", str(video)], env=env)
     assert played.returncode == 0, played.stderr
     assert "episode 1: return" in played.stdout and "length 25" in played.stdout
     assert f"wrote {video}: 25 frames" in played.stdout

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated
 
@@ -42,15 +41,15 @@ def eval_run(
         fail(str(exc))
     except OSError as exc:
         fail(f"{exc.filename or video}: {exc.strerror or exc}")
-    returns = played.evaluation.returns
-    mean = sum(returns) / len(returns)
-    spread = math.sqrt(sum((r - mean) ** 2 for r in returns) / len(returns))
+    evaluation = played.evaluation
+    returns = evaluation.returns
     which = "last checkpoint" if played.iteration < 0 else f"iteration {played.iteration}"
     console.print(f"policies: {which} ({played.source})", highlight=False, soft_wrap=True)
-    for k, (ret, length) in enumerate(zip(returns, played.evaluation.lengths, strict=True), 1):
+    for k, (ret, length) in enumerate(zip(returns, evaluation.lengths, strict=True), 1):
         console.print(f"episode {k}: return {ret:.1f}, length {length}", highlight=False, soft_wrap=True)
     console.print(
-        f"mean return {mean:.1f} +- {spread:.1f} over {len(returns)} episodes",
+        f"mean return {evaluation.mean_return:.1f} +- {evaluation.return_std:.1f} over "
+        f"{len(returns)} episodes",
         highlight=False,
         soft_wrap=True,
     )
