@@ -628,7 +628,8 @@ def _with_seed(cfg: DictConfig, seed: int) -> DictConfig:
 
 
 def expand(spec: SweepSpec) -> list[Cell]:
-    """Every cell of the sweep, each config composed and validated, duplicates dropped, filters applied.
+    """Every cell of the sweep, each config composed and validated, duplicates dropped, filters applied;
+    seed by seed (all of seed 1's cells, then seed 2's, ...), the file's order within a seed.
 
     Raises SweepError (one line, naming the file and the key) before anything runs.
     """
@@ -665,7 +666,10 @@ def expand(spec: SweepSpec) -> list[Cell]:
     ]
     if not kept:
         raise _Parser(spec.path).error("include/exclude", "no cell is left after the filters")
-    return kept
+    # Seed-major order: a sweep cut short (a session ends, a deadline passes) has then run the same seeds
+    # of every arm, which is what a comparison needs; within a seed, the file's order is kept.
+    seed_rank = {seed: i for i, seed in enumerate(dict.fromkeys(cell.seed for cell in kept))}
+    return sorted(kept, key=lambda cell: seed_rank[cell.seed])
 
 
 def _axis_origin(spec: SweepSpec, grid: Grid) -> str:

@@ -114,6 +114,34 @@ def test_grids_union_with_duplicates_once(tmp_path: Path) -> None:
     )
 
 
+def test_cells_run_seed_by_seed_so_a_sweep_cut_short_has_the_same_seeds_of_every_arm(tmp_path: Path) -> None:
+    cells = expand_text(
+        tmp_path,
+        """
+        name: x
+        budget: smoke
+        scenarios: [HalfCheetah-6x1, Ant-4x2]
+        seeds: [7, 3]
+        grids:
+          - {name: a, algorithms: [happo, mappo]}
+          - {name: b, algorithms: [madpo]}
+        """,
+    )
+    # All of the first seed's cells first (in the file's order of grids, algorithms and scenarios), then
+    # the second seed's: stopping after six cells leaves each arm with seed 7 on both robots.
+    arms = [(c.grid, c.algo, c.env) for c in cells[:6]]
+    assert [c.seed for c in cells] == [7] * 6 + [3] * 6
+    assert arms == [(c.grid, c.algo, c.env) for c in cells[6:]]
+    assert arms == [
+        ("a", "happo", "HalfCheetah-6x1"),
+        ("a", "happo", "Ant-4x2"),
+        ("a", "mappo", "HalfCheetah-6x1"),
+        ("a", "mappo", "Ant-4x2"),
+        ("b", "madpo", "HalfCheetah-6x1"),
+        ("b", "madpo", "Ant-4x2"),
+    ]
+
+
 # Expanding the 150- and 250-cell grids composes ~50 Hydra configs each: seconds, so marked slow.
 SHIPPED = [
     pytest.param(p, id=p.name, marks=[pytest.mark.slow] if p.stem in ("mujoco_main", "sensitivity") else [])
