@@ -13,10 +13,10 @@ from typing import Any
 
 from rich.console import Console, Group, RenderableType
 from rich.live import Live
-from rich.table import Table
 from rich.text import Text
 
 from harness import runstate
+from harness.console import fitted_table
 from harness.sweep import SWEEP_FILE, read_grid
 
 # The order statuses are listed in; "interrupted" is a "running" cell that no process holds.
@@ -132,6 +132,15 @@ def _float(value: Any) -> float | None:
     return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
 
 
+def compact_count(n: int) -> str:
+    """Step counts in at most 6 characters: 4,000 / 848k / 1M / 2.5M."""
+    if n < 10_000:
+        return f"{n:,}"
+    if n < 1_000_000:
+        return f"{n / 1e3:.0f}k" if n < 999_500 else "1M"
+    return f"{n / 1e6:.3g}M"
+
+
 def format_duration(seconds: float | None) -> str:
     if seconds is None:
         return "unknown"
@@ -154,8 +163,11 @@ def summary_line(snapshot: SweepSnapshot) -> str:
     )
 
 
-def render(snapshot: SweepSnapshot, show_all: bool = False) -> RenderableType:
-    """The summary line, a table of running (or, with show_all, every) cell, and failed cells' errors."""
+def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> RenderableType:
+    """The summary line, a table of running (or, with show_all, every) cell, and failed cells' errors.
+
+    The table fits `width` by leaving out tries, steps/s and % in that order; cell ids are never cut.
+    """
     parts: list[RenderableType] = [_line(summary_line(snapshot), "bold")]
     shown = [
         row
@@ -163,22 +175,22 @@ def render(snapshot: SweepSnapshot, show_all: bool = False) -> RenderableType:
         if show_all or row.status in ("running", "interrupted") or (row.status == "failed")
     ]
     if shown:
-        table = Table(box=None, pad_edge=False, header_style="bold")
-        # Cell ids are never cut: they are what a user copies into a path.
-        table.add_column("cell", no_wrap=True, min_width=max(len(row.cell_id) for row in shown))
-        for column in ("status", "steps", "%", "steps/s", "tries"):
-            table.add_column(column, justify="left" if column == "status" else "right", no_wrap=True)
+        rows = []
         for row in sorted(shown, key=lambda r: (STATUS_ORDER.index(r.status), r.cell_id)):
             fraction = row.env_steps / row.total_steps if row.total_steps else 0.0
-            table.add_row(
-                row.cell_id,
-                Text(row.status, style=STATUS_STYLE[row.status]),
-                f"{row.env_steps:,}/{row.total_steps:,}",
-                f"{100 * fraction:.0f}%",
-                f"{row.steps_per_s:,.0f}" if row.steps_per_s is not None and row.status == "running" else "-",
-                str(row.attempts),
+            rate = row.steps_per_s if row.status == "running" else None
+            rows.append(
+                [
+                    row.cell_id,
+                    Text(row.status, style=STATUS_STYLE[row.status]),
+                    f"{compact_count(row.env_steps)}/{compact_count(row.total_steps)}",
+                    f"{100 * fraction:.0f}%",
+                    f"{rate:,.0f}" if rate is not None else "-",
+                    str(row.attempts),
+                ]
             )
-        parts.append(table)
+        header = ["cell", "status", "steps", "%", "steps/s", "tries"]
+        parts.append(fitted_table(header, rows, width, optional=["tries", "steps/s", "%"], right=header[2:]))
     for row in snapshot.rows:
         if row.error:
             parts.append(_line(f"failed {row.cell_id}: {row.error}", "red"))
@@ -224,7 +236,7 @@ class LiveView:
         self._last = now
         snapshot = read_snapshot(self.sweep_dir)
         if self._live is not None:
-            self._live.update(render(snapshot))
+            self._live.update(render(snapshot, width=self.console.width))
             return
         # Not a terminal (CI logs, pipes): print what changed, and the summary every 30 s.
         changed = False

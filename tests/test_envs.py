@@ -283,16 +283,23 @@ def test_actions_are_clipped_to_the_bounds() -> None:
     assert all(np.array_equal(lo, -hi) for lo, hi in zip(venv.act_low, venv.act_high, strict=True))
 
 
-def test_envs_command_prints_every_scenario() -> None:
-    result = CliRunner().invoke(app, ["envs"], env={"COLUMNS": "200"})
+@pytest.mark.parametrize("columns", [80, 200])
+def test_envs_command_prints_every_scenario_with_no_value_cut(columns: int) -> None:
+    result = CliRunner().invoke(app, ["envs"], env={"COLUMNS": str(columns)})
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
+    assert max(len(line) for line in lines) <= columns
     for name in MAMUJOCO_SCENARIOS + ISAAC_DEXHANDS_SCENARIOS:
-        assert any(f" {name} " in line for line in lines), name
-    humanoid = next(line for line in lines if " Humanoid-17x1 " in line)
-    assert [c.strip() for c in humanoid.split("│")[3:9]] == ["17", "1", "365", "38-92", "348", "yes"]
-    isaac = next(line for line in lines if f" {ISAAC_DEXHANDS_SCENARIOS[0]} " in line)
-    assert "no: needs Isaac Gym" in isaac
+        assert any(line.startswith(f"{name} ") for line in lines), name
+    header = next(line for line in lines if line.startswith("scenario "))
+    humanoid = next(line for line in lines if line.startswith("Humanoid-17x1 "))
+    columns_shown = header.replace("runs here", "runs_here").split()
+    assert {"scenario", "agents", "act", "obs", "local", "runs_here"} <= set(columns_shown)
+    values = {"scenario": "Humanoid-17x1", "agents": "17", "act": "1", "obs": "365", "local": "38-92"}
+    values |= {"state": "348", "suite": "mamujoco", "runs_here": "yes"}
+    assert humanoid.split() == [values[c] for c in columns_shown]
+    isaac = next(line for line in lines if line.startswith(f"{ISAAC_DEXHANDS_SCENARIOS[0]} "))
+    assert isaac.endswith("no: needs Isaac Gym")
 
 
 def test_envs_command_rejects_a_negative_depth() -> None:

@@ -6,7 +6,7 @@ import typer
 from rich.table import Table
 
 from harness.cli import app
-from harness.console import console, fail
+from harness.console import console, fail, fitted_table
 from madpo.envs.info import ScenarioInfo, all_scenarios, scenario_info
 
 
@@ -18,31 +18,31 @@ def _dims(dims: tuple[int, ...] | None) -> str:
     return str(low) if low == high else f"{low}-{high}"
 
 
-def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int) -> Table:
-    table = Table(
-        title="Scenarios",
-        caption=(
-            f"dims per agent (a range where agents differ); local observations at agent_obsk={agent_obsk}.\n"
-            "Isaac Gym and Bi-DexHands cannot be installed from PyPI; mujoco-dexhands are MuJoCo ports."
-        ),
-    )
-    table.add_column("scenario", no_wrap=True)
-    table.add_column("suite", no_wrap=True)
-    for column in ("agents", "act", "obs global", "obs local", "state"):
-        table.add_column(column, justify="right")
-    table.add_column("runs here", no_wrap=True)
+def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int, width: int = 80) -> Table:
+    """One row per scenario; fits `width` by leaving out suite, then state (values are never cut)."""
+    header = ["scenario", "agents", "act", "obs", "local", "state", "suite", "runs here"]
+    rows = []
     for info in infos:
         obs = info.obs_dims or {}
-        table.add_row(
-            info.name,
-            info.suite,
-            "-" if info.n_agents is None else str(info.n_agents),
-            _dims(info.act_dims),
-            _dims(obs.get("global")),
-            _dims(obs.get("local")),
-            "-" if info.state_dim is None else str(info.state_dim),
-            "yes" if info.runnable else f"no: {info.note}",
+        rows.append(
+            [
+                info.name,
+                "-" if info.n_agents is None else str(info.n_agents),
+                _dims(info.act_dims),
+                _dims(obs.get("global")),
+                _dims(obs.get("local")),
+                "-" if info.state_dim is None else str(info.state_dim),
+                info.suite,
+                "yes" if info.runnable else f"no: {info.note}",
+            ]
         )
+    table = fitted_table(header, rows, width, optional=["suite", "state"], right=header[1:6])
+    table.title = "Scenarios"
+    table.caption = (
+        f"Dims per agent (a range where agents differ): act, obs (global observation), local (local "
+        f"observation at agent_obsk={agent_obsk}); state: the critic's input. MuJoCo-ShadowHand* are "
+        "MuJoCo ports of Bi-DexHands; the ShadowHand* originals need Isaac Gym, which PyPI does not have."
+    )
     return table
 
 
@@ -54,4 +54,4 @@ def envs(
     if agent_obsk < 0:
         fail(f"--agent-obsk must be >= 0, got {agent_obsk}")
     infos = [scenario_info(name, agent_obsk) for name in all_scenarios()]
-    console.print(scenarios_table(infos, agent_obsk))
+    console.print(scenarios_table(infos, agent_obsk, console.width))

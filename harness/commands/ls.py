@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from harness.cli import app
-from harness.console import console
+from harness.console import console, fitted_table
 from harness.progress import STATUS_ORDER, list_sweeps
 
 
@@ -23,16 +22,15 @@ def ls_command(
     if not listings:
         console.print(f"no sweeps under {results_dir}/", markup=False, highlight=False)
         return
-    table = Table(box=None, pad_edge=False, header_style="bold")
-    for column in ("sweep", "cells", *STATUS_ORDER, "last change"):
-        table.add_column(column, justify="left" if column in ("sweep", "last change") else "right")
+    header = ["sweep", "cells", *STATUS_ORDER, "last change"]
+    rows = []
     for listing in listings:
         changed = (
             time.strftime("%Y-%m-%d %H:%M", time.localtime(listing.updated))
             if listing.updated is not None
             else "-"
         )
-        table.add_row(
-            listing.name, str(listing.cells), *(str(listing.counts[s]) for s in STATUS_ORDER), changed
+        rows.append(
+            [listing.name, str(listing.cells), *(str(listing.counts[s]) for s in STATUS_ORDER), changed]
         )
-    console.print(table)
+    console.print(fitted_table(header, rows, console.width, optional=["last change"], right=header[1:-1]))

@@ -57,15 +57,15 @@ def status_command(
     root = find_sweep_dir(sweep, results_dir)
     _reconcile_with_slurm(root)
     if not watch:
-        console.print(render(read_snapshot(root), show_all=show_all), soft_wrap=True)
+        console.print(render(read_snapshot(root), show_all=show_all, width=console.width), soft_wrap=True)
         return
     snapshot = read_snapshot(root)
     try:
-        with Live(render(snapshot, show_all), console=console, refresh_per_second=1) as live:
+        with Live(render(snapshot, show_all, console.width), console=console, refresh_per_second=1) as live:
             while not finished(snapshot):
                 time.sleep(1.0)
                 snapshot = read_snapshot(root)
-                live.update(render(snapshot, show_all))
+                live.update(render(snapshot, show_all, console.width))
     except KeyboardInterrupt:
         return
     console.print(f"nothing left to run: {summary_line(snapshot)}", markup=False, soft_wrap=True)

@@ -10,11 +10,10 @@ from types import FrameType
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from harness import sweep as sweeps
 from harness.cli import app
-from harness.console import console, fail, fail_unwritable
+from harness.console import console, fail, fail_unwritable, fitted_table
 from harness.executors import EXECUTORS, ExecutorError, make_executor
 from harness.progress import LiveView, format_duration, read_snapshot, summary_line
 
@@ -131,22 +130,27 @@ def sweep_command(
 
 def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> None:
     varying = sorted({key for cell in cells for key in cell.overrides if _varies(cells, key)})
-    table = Table(box=None, pad_edge=False, header_style="bold")
-    for column in ("cell", "algo", "env", "seed", *varying, "status"):
-        table.add_column(column)
+    grids = any(cell.grid for cell in cells)
+    header = ["cell", *(["grid"] if grids else []), "algo", "env", "seed", *varying, "status"]
     counts: dict[str, int] = {}
+    rows = []
     for cell in cells:
         status = sweeps.cell_status_on_disk(root / cell.cell_id)
         counts[status] = counts.get(status, 0) + 1
-        table.add_row(
-            cell.cell_id,
-            cell.algo,
-            cell.env,
-            str(cell.seed),
-            *(str(cell.overrides.get(key, "")) for key in varying),
-            status,
+        rows.append(
+            [
+                cell.cell_id,
+                *([cell.grid or ""] if grids else []),
+                cell.algo,
+                cell.env,
+                str(cell.seed),
+                *(str(cell.overrides.get(key, "")) for key in varying),
+                status,
+            ]
         )
-    console.print(table)
+    # algo, env and seed are also in the cell id, so a narrow terminal loses them first
+    optional = ["algo", "env", "seed", *(["grid"] if grids else [])]
+    console.print(fitted_table(header, rows, console.width, optional=optional, right=["seed"]))
     will_run = sum(n for s, n in counts.items() if s in ("new", "pending", "interrupted"))
     will_run += counts.get("failed", 0) if rerun_failed else 0
     described = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
