@@ -27,8 +27,8 @@ import mujoco
 import numpy as np
 
 from madpo.envs import make_vec_env
-from madpo.envs.catalog import MUJOCO_DEXHANDS_SCENARIOS
-from madpo.envs.scenarios import OBS_MODES, reference_env
+from madpo.envs.catalog import MUJOCO_DEXHANDS_SCENARIOS, OBS_MODES
+from madpo.envs.scenarios import reference_env
 
 N_ENVS = 20
 # Thread CPU time, not wall time: on a shared machine the wall clock also counts time spent descheduled.

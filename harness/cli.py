@@ -5,27 +5,19 @@ A command parses its arguments and calls a library function; it holds no logic i
 
 from __future__ import annotations
 
-import ctypes.util
 import importlib
-import os
 import pkgutil
 from typing import Annotated
 
 import typer
 
-# `madpo eval --video` renders offscreen. MuJoCo picks its OpenGL backend once, when it is imported; on a
-# machine without a display the one that works is EGL (Mesa's, from Debian's libegl1 libegl-mesa0).
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and ctypes.util.find_library("EGL"):
-    os.environ["MUJOCO_GL"] = "egl"
-
-import harness.commands  # noqa: E402 -- after the backend choice above
-import madpo  # noqa: E402
+import harness.commands
+import madpo
 
 app = typer.Typer(
     name="madpo",
     help="MADPO and its baselines on Multi-Agent MuJoCo: train runs, sweep grids, build reports.",
     no_args_is_help=True,
-    add_completion=False,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Collection, Sequence
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import typer
 from rich.cells import cell_len
 from rich.console import Console
-from rich.table import Table
 from rich.text import Text
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 console = Console()
 err_console = Console(stderr=True)
@@ -41,6 +43,8 @@ def fitted_table(
     When it is wider than `width`, the `optional` columns are left out, the first one first, until it fits
     or none is left (then it runs over): a narrow terminal loses whole columns, never parts of values.
     """
+    from rich.table import Table  # only for the commands that print one (`madpo --help` does not)
+
     shown = list(header)
     widths = {
         name: max([cell_len(name), *(cell_len(_plain(row[i])) for row in rows)])

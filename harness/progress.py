@@ -9,15 +9,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console, Group, RenderableType
-from rich.live import Live
 from rich.text import Text
+
+if TYPE_CHECKING:
+    from rich.live import Live
 
 from harness import runstate
 from harness.console import fitted_table
-from harness.sweep import SWEEP_FILE, read_grid
+from harness.runstate import SWEEP_FILE, read_grid
 
 # The order statuses are listed in; "interrupted" is a "running" cell that no process holds.
 STATUS_ORDER = ("done", "running", "interrupted", "failed", "pending")
@@ -218,6 +220,8 @@ class LiveView:
 
     def __enter__(self) -> LiveView:
         if self.console.is_terminal:
+            from rich.live import Live
+
             self._live = Live(console=self.console, refresh_per_second=2, transient=False)
             self._live.__enter__()
         self.tick(force=True)

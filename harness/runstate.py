@@ -28,7 +28,7 @@ import json
 import os
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -274,3 +274,31 @@ def cell_dirs(sweep_dir: Path) -> list[Path]:
     if not sweep_dir.is_dir():
         return []
     return sorted(p.parent for p in sweep_dir.glob(f"*/{STATE_FILE}"))
+
+
+# A sweep directory: the sweep file as run, and the cell ids of its last expansion.
+SWEEP_FILE = "sweep.yaml"
+GRID_FILE = "grid.json"
+
+
+def read_grid(root: Path) -> list[str] | None:
+    """The cell ids of the sweep's last expansion (results/<sweep>/grid.json); None if absent or damaged."""
+    try:
+        data = json.loads((root / GRID_FILE).read_text())
+        cells = data["cells"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return [str(c) for c in cells] if isinstance(cells, list) else None
+
+
+def slurm_tasks(cell_dirs: Iterable[Path]) -> dict[str, Path]:
+    """{Slurm job id: cell dir} for the unfinished cells that recorded a Slurm task."""
+    tracked: dict[str, Path] = {}
+    for cell_dir in cell_dirs:
+        try:
+            state = read_state(cell_dir)
+        except RunStateError:
+            continue  # a damaged record is reported by whoever reads the cell for itself
+        if state.get("slurm_job_id") and state["status"] in ("pending", "running"):
+            tracked[str(state["slurm_job_id"])] = Path(cell_dir)
+    return tracked

@@ -39,7 +39,6 @@ madpo.config.compose_config; any problem is one line "sweeps/x.yaml: <key>: <wha
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import re
 from collections.abc import Callable, Iterable
@@ -52,6 +51,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
 from harness.executors import Executor, ExecutorSettings, SlurmSettings
+from harness.runstate import GRID_FILE, SWEEP_FILE
 from madpo.config import CONF_DIR, SEED, ConfigError, algorithms, budgets, compose_config, to_yaml, validate
 from madpo.envs.catalog import ScenarioError, check_scenario
 
@@ -717,10 +717,6 @@ def sweep_dir(results_dir: Path, name: str) -> Path:
     return Path(results_dir) / name
 
 
-GRID_FILE = "grid.json"
-SWEEP_FILE = "sweep.yaml"
-
-
 def prepare(
     spec: SweepSpec, cells: list[Cell], results_dir: Path, rerun_failed: bool = False
 ) -> list[CellPlan]:
@@ -774,16 +770,6 @@ def _prepare_cell(cell: Cell, cell_dir: Path, rerun_failed: bool) -> CellPlan:
             return CellPlan(cell, cell_dir, status, "skip")
         action = "resume" if (cell_dir / runstate.CHECKPOINT_FILE).exists() else "run"
         return CellPlan(cell, cell_dir, status, action)
-
-
-def read_grid(root: Path) -> list[str] | None:
-    """The cell ids of the sweep's last expansion (results/<sweep>/grid.json); None if absent or damaged."""
-    try:
-        data = json.loads((root / GRID_FILE).read_text())
-        cells = data["cells"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return [str(c) for c in cells] if isinstance(cells, list) else None
 
 
 def cell_status_on_disk(cell_dir: Path) -> str:

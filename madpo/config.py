@@ -17,8 +17,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from madpo.envs.catalog import ScenarioError, check_scenario
-from madpo.envs.scenarios import ACTION_MAPS
+from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
 from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"

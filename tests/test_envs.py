@@ -305,3 +305,16 @@ def test_envs_command_prints_every_scenario_with_no_value_cut(columns: int) -> N
 def test_envs_command_rejects_a_negative_depth() -> None:
     result = CliRunner().invoke(app, ["envs", "--agent-obsk", "-1"])
     assert result.exit_code == 2 and "--agent-obsk must be >= 0" in result.output
+
+
+def test_the_shipped_dims_table_is_what_the_scenarios_build() -> None:
+    """`madpo envs` reads madpo/envs/scenario_dims.json; it must equal a live build of every scenario
+    (remake it with `python -m madpo.envs.info --write` when this fails)."""
+    from madpo.envs.info import all_scenarios, scenario_info, scenario_table
+
+    table = scenario_table()
+    assert [info.name for info in table] == list(all_scenarios())
+    assert table == [scenario_info(name) for name in all_scenarios()]
+    # another depth is built, not read
+    deeper = {info.name: info for info in scenario_table(agent_obsk=2)}
+    assert deeper["Humanoid-17x1"] == scenario_info("Humanoid-17x1", 2) != scenario_info("Humanoid-17x1", 1)

@@ -7,7 +7,7 @@ from rich.table import Table
 
 from harness.cli import app
 from harness.console import console, fail, fitted_table
-from madpo.envs.info import ScenarioInfo, all_scenarios, scenario_info
+from madpo.envs.info import ScenarioInfo, scenario_table
 
 
 def _dims(dims: tuple[int, ...] | None) -> str:
@@ -53,5 +53,5 @@ def envs(
     """List every scenario: agents, action and observation dims per mode, state dim, runnable here."""
     if agent_obsk < 0:
         fail(f"--agent-obsk must be >= 0, got {agent_obsk}")
-    infos = [scenario_info(name, agent_obsk) for name in all_scenarios()]
+    infos = scenario_table(agent_obsk)
     console.print(scenarios_table(infos, agent_obsk, console.width))

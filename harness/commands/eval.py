@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -9,6 +10,15 @@ import typer
 
 from harness.cli import app
 from harness.console import console, fail
+
+
+def _choose_offscreen_backend() -> None:
+    """MuJoCo picks its OpenGL backend once, when it is imported; on a machine without a display the one
+    that works is EGL (Mesa's, from Debian's libegl1 libegl-mesa0). A MUJOCO_GL already set is kept."""
+    import ctypes.util  # find_library runs ldconfig: only here, not at every start-up
+
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and ctypes.util.find_library("EGL"):
+        os.environ["MUJOCO_GL"] = "egl"
 
 
 @app.command("eval")
@@ -29,6 +39,8 @@ def eval_run(
     ] = None,
 ) -> None:
     """Play deterministic episodes (each agent's mean action) with a run's policies; print their returns."""
+    if video is not None:
+        _choose_offscreen_backend()
     from madpo.playback import PlaybackError, evaluate_run  # torch and MuJoCo only for this command
 
     if not run_dir.is_dir():

@@ -9,8 +9,7 @@ import typer
 
 from harness.cli import app
 from harness.console import console, err_console, fail
-from harness.report.build import EXPORT_FORMATS, ReportError, ReportOptions, build_report
-from harness.report.normalize import MODES
+from harness.report import EXPORT_FORMATS, NORMALIZATIONS
 
 
 @app.command()
@@ -32,7 +31,9 @@ def report(
         int | None, typer.Option(help="Bootstrap reps for every estimate (default: rliable's)")
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the bootstrap resampling")] = 0,
-    normalize: Annotated[str, typer.Option(help=f"Score normalisation: {' or '.join(MODES)}")] = "reference",
+    normalize: Annotated[
+        str, typer.Option(help=f"Score normalisation: {' or '.join(NORMALIZATIONS)}")
+    ] = "reference",
     metric: Annotated[
         str,
         typer.Option(help="Returns to report: eval (deterministic evaluations) or train (training episodes)"),
@@ -41,6 +42,8 @@ def report(
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
     """Build reports/<name>/: figures (PNG, PDF), tables (Markdown, LaTeX, CSV) and index.md."""
+    from harness.report.build import ReportError, ReportOptions, build_report  # pandas, matplotlib, rliable
+
     options = ReportOptions(
         sweeps=list(sweeps or []),
         name=name,

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.live import Live
 
 from harness import runstate
 from harness.cli import app
@@ -33,11 +32,13 @@ def _reconcile_with_slurm(root: Path) -> None:
     so the status read from disk is current."""
     if shutil.which("squeue") is None:
         return
-    # refresh_cells keeps the unfinished cells with a recorded task; with none it asks Slurm nothing.
+    cell_dirs = runstate.cell_dirs(root)
+    if not runstate.slurm_tasks(cell_dirs):
+        return  # nothing to ask Slurm about, so submitit is not imported either
     from harness.executors.slurm import refresh_cells  # imports submitit: only where Slurm is installed
 
     try:
-        refresh_cells(runstate.cell_dirs(root))
+        refresh_cells(cell_dirs)
     except Exception as exc:  # status must still print what is on disk when Slurm cannot be reached
         console.print(f"madpo: warning: could not ask Slurm about the sweep's cells: {exc}", markup=False)
 
@@ -61,6 +62,8 @@ def status_command(
         return
     snapshot = read_snapshot(root)
     try:
+        from rich.live import Live
+
         with Live(render(snapshot, show_all, console.width), console=console, refresh_per_second=1) as live:
             while not finished(snapshot):
                 time.sleep(1.0)

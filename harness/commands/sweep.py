@@ -7,15 +7,17 @@ import signal
 import time
 from pathlib import Path
 from types import FrameType
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from harness import sweep as sweeps
 from harness.cli import app
 from harness.console import console, fail, fail_unwritable, fitted_table
 from harness.executors import EXECUTORS, ExecutorError, make_executor
 from harness.progress import LiveView, format_duration, read_snapshot, summary_line
+
+if TYPE_CHECKING:
+    from harness import sweep as sweeps
 
 
 def _interrupt_on_sigterm(signum: int, frame: FrameType | None) -> None:
@@ -41,6 +43,8 @@ def sweep_command(
     ] = False,
 ) -> None:
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
+    from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
+
     if executor not in EXECUTORS:
         fail(f"--executor {executor!r}: unknown executor; valid executors: {', '.join(EXECUTORS)}")
     try:
@@ -129,6 +133,8 @@ def sweep_command(
 
 
 def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> None:
+    from harness import sweep as sweeps
+
     varying = sorted({key for cell in cells for key in cell.overrides if _varies(cells, key)})
     grids = any(cell.grid for cell in cells)
     header = ["cell", *(["grid"] if grids else []), "algo", "env", "seed", *varying, "status"]

@@ -7,15 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from omegaconf import OmegaConf
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from harness.cli import app
 from harness.console import console, fail, fail_unwritable
-from harness.runlog import McapSink
-from madpo import metrics as M
-from madpo.config import ConfigError, compose_config, to_yaml
-from madpo.train import TrainingError, run_identity, train_run
 
 
 def default_run_dir(algo: str, env: str, seed: int) -> Path:
@@ -24,6 +18,11 @@ def default_run_dir(algo: str, env: str, seed: int) -> Path:
 
 def _write_config(run_dir: Path, cfg: Any) -> None:
     """Write config.yaml, refusing to overwrite one that belongs to a different run."""
+    from omegaconf import OmegaConf
+
+    from madpo.config import to_yaml
+    from madpo.train import run_identity
+
     path = run_dir / "config.yaml"
     if path.exists():
         try:
@@ -50,6 +49,14 @@ def train(
     ),
 ) -> None:
     """Train one run; resumes from the run directory's checkpoint if there is one."""
+    # The learning code (torch, MuJoCo, Hydra) loads here, not when the command line starts.
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from harness.runlog import McapSink
+    from madpo import metrics as M
+    from madpo.config import ConfigError, compose_config
+    from madpo.train import TrainingError, train_run
+
     try:
         cfg = compose_config(overrides or [])
     except ConfigError as exc:

@@ -19,8 +19,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
-from harness import runner
+if TYPE_CHECKING:
+    from harness import runner
 
 # Job states, as submitit spells them.
 PENDING = "PENDING"
@@ -141,6 +143,8 @@ class _InProcessJob(CellJob):
         if self._state != PENDING:
             return
         self._state = RUNNING
+        from harness import runner  # the learning code's imports, only where a cell runs
+
         try:
             self._result = runner.run_cell(
                 self.cell_dir, self._executor.train_fn, self._executor.sink_factory

@@ -174,14 +174,7 @@ def record_slurm_end(cell_dir: Path, job_id: str, slurm_state: str) -> str | Non
 
 def _refresh(cell_dirs: Sequence[Path]) -> dict[Path, str]:
     """Ask Slurm once about every unfinished cell's recorded task, record the ends; {cell_dir: state}."""
-    tracked: dict[str, Path] = {}
-    for cell_dir in cell_dirs:
-        try:
-            state = runstate.read_state(cell_dir)
-        except runstate.RunStateError:
-            continue  # a damaged record is reported by whoever reads the cell for itself
-        if state.get("slurm_job_id") and state["status"] in ("pending", "running"):
-            tracked[str(state["slurm_job_id"])] = cell_dir
+    tracked = runstate.slurm_tasks(cell_dirs)
     states = task_states(sorted(tracked))
     for job_id, slurm_state in states.items():
         if slurm_state in RESUMABLE_END_STATES | FAILED_END_STATES:

@@ -3,3 +3,8 @@
 load.py reads runs into a tidy table and aligns curves; stats.py bootstraps; normalize.py scores;
 figures.py and tables.py draw and write; build.py decides what applies and writes reports/<name>/.
 """
+
+# The choices `madpo report` offers; here, so that the command line lists them without importing pandas,
+# matplotlib and rliable (about two seconds).
+EXPORT_FORMATS = ("csv", "parquet")
+NORMALIZATIONS = ("reference", "minmax")

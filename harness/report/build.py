@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness.report import figures, stats, tables
+from harness.report import EXPORT_FORMATS, figures, stats, tables
 from harness.report.incentive import incentive_section
 from harness.report.load import (
     METRICS,
@@ -45,7 +45,6 @@ from harness.sweep import MAX_NAME_LENGTH, NAME_RE
 from madpo import metrics
 from madpo.envs.catalog import MAMUJOCO_SCENARIOS
 
-EXPORT_FORMATS = ("csv", "parquet")
 GRID_POINTS = 101  # points of the common step grid every curve is interpolated onto
 FINAL_WINDOW = 0.1  # metric train: a run's final score is its mean return over the last 10 % of the steps
 # What each metric's returns are, for captions: every figure and table says which it shows.

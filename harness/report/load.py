@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from harness.sweep import read_grid
+from harness.runstate import read_grid
 from madpo import metrics
 from madpo.sink import TOPIC_ITERATION
 

@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from harness.report import NORMALIZATIONS
+
 REFERENCE_FILE = Path(__file__).resolve().parent.parent / "reference_scores.json"
-MODES = ("reference", "minmax")
+MODES = NORMALIZATIONS
 
 
 class NormalizationError(ValueError):

@@ -2,12 +2,30 @@
 
 from __future__ import annotations
 
-from madpo.envs.catalog import ScenarioError, check_scenario
-from madpo.envs.dexhands import DexHandsVecEnv
-from madpo.envs.scenarios import ACTION_MAPS
-from madpo.envs.vec_env import MaMuJoCoVecEnv, VecStep
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
+
+if TYPE_CHECKING:
+    from madpo.envs.dexhands import DexHandsVecEnv
+    from madpo.envs.vec_env import MaMuJoCoVecEnv, VecStep
 
 __all__ = ["DexHandsVecEnv", "MaMuJoCoVecEnv", "ScenarioError", "VecStep", "check_scenario", "make_vec_env"]
+
+# The vector envs import MuJoCo and torch (about a second); the names of scenarios (madpo.envs.catalog,
+# read by `madpo --help`, `status` and the config checks) must not pay for that, so they load on first use.
+_LAZY = {
+    "DexHandsVecEnv": "madpo.envs.dexhands",
+    "MaMuJoCoVecEnv": "madpo.envs.vec_env",
+    "VecStep": "madpo.envs.vec_env",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_vec_env(
@@ -29,6 +47,9 @@ def make_vec_env(
     ValueError (bad argument), each with a one-line message.
     """
     check_scenario(name)
+    from madpo.envs.dexhands import DexHandsVecEnv
+    from madpo.envs.vec_env import MaMuJoCoVecEnv
+
     if name.startswith("MuJoCo-ShadowHand"):  # the Bi-DexHands ports (madpo/envs/dexhands)
         if action_map not in ACTION_MAPS:
             raise ValueError(f"action_map must be one of {', '.join(ACTION_MAPS)}, got {action_map!r}")

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+# Observation modes: MaMuJoCo's global state plus a one-hot agent id, or local neighbourhoods.
+OBS_MODES: tuple[str, ...] = ("global", "local")
+# How a policy's actions become controls: "clip" to the actuator ranges, or "affine" from [-1, 1] (HARL).
+ACTION_MAPS: tuple[str, ...] = ("clip", "affine")
+
 # The paper's Table 2 (Multi-Agent MuJoCo), in the paper's order.
 MAMUJOCO_SCENARIOS: tuple[str, ...] = (
     "Ant-2x4",

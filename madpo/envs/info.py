@@ -3,16 +3,24 @@
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
-from madpo.envs import make_vec_env
 from madpo.envs.catalog import (
     ISAAC_DEXHANDS_SCENARIOS,
     MAMUJOCO_SCENARIOS,
     MUJOCO_DEXHANDS_SCENARIOS,
+    OBS_MODES,
     check_scenario,
 )
-from madpo.envs.scenarios import OBS_MODES
+
+# Every scenario's dims at the default depth, as scenario_info builds them: `madpo envs` reads this instead
+# of building 26 environments (seconds). tests/test_envs.py checks it against the live build; remake it
+# with `python -m madpo.envs.info --write` when a scenario or gymnasium-robotics changes.
+DIMS_FILE = Path(__file__).with_name("scenario_dims.json")
+DEFAULT_AGENT_OBSK = 1
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,8 @@ def scenario_info(name: str, agent_obsk: int = 1) -> ScenarioInfo:
     if name in ISAAC_DEXHANDS_SCENARIOS:
         return ScenarioInfo(name, "isaac-dexhands", False, note="needs Isaac Gym")
     check_scenario(name)  # unknown names raise the catalog's one-line message
+    from madpo.envs import make_vec_env  # MuJoCo and torch: only when dims are built
+
     suite = "mamujoco" if name in MAMUJOCO_SCENARIOS else "mujoco-dexhands"
     obs_dims = {}
     for mode in OBS_MODES:
@@ -54,3 +64,35 @@ def scenario_info(name: str, agent_obsk: int = 1) -> ScenarioInfo:
         obs_dims=obs_dims,
         state_dim=int(venv.state_dim),
     )
+
+
+def scenario_table(agent_obsk: int = DEFAULT_AGENT_OBSK) -> list[ScenarioInfo]:
+    """Every scenario's row: read from DIMS_FILE at the default depth, built at any other."""
+    if agent_obsk != DEFAULT_AGENT_OBSK:
+        return [scenario_info(name, agent_obsk) for name in all_scenarios()]
+    rows = json.loads(DIMS_FILE.read_text())
+    return [
+        _from_json(rows[name]) if name in rows else scenario_info(name, agent_obsk)
+        for name in all_scenarios()
+    ]
+
+
+def _from_json(row: dict) -> ScenarioInfo:
+    tuples = {k: tuple(v) for k, v in row.items() if k == "act_dims" and v is not None}
+    obs = row.get("obs_dims")
+    return ScenarioInfo(
+        **{**row, **tuples, "obs_dims": None if obs is None else {m: tuple(d) for m, d in obs.items()}}
+    )
+
+
+def write_dims_file(path: Path = DIMS_FILE) -> None:
+    rows = {name: asdict(scenario_info(name, DEFAULT_AGENT_OBSK)) for name in all_scenarios()}
+    lines = [f"  {json.dumps(name)}: {json.dumps(row)}" for name, row in rows.items()]  # a line a scenario
+    path.write_text("{\n" + ",\n".join(lines) + "\n}\n")
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--write"]:
+        sys.exit("usage: python -m madpo.envs.info --write   (remakes madpo/envs/scenario_dims.json)")
+    write_dims_file()
+    print(f"wrote {DIMS_FILE}")

@@ -17,10 +17,6 @@ import numpy as np
 from madpo.envs._mamujoco import HyperEdge, MultiAgentMujocoEnv, Node, get_parts_and_edges, mamujoco_v1
 from madpo.envs.catalog import check_scenario
 
-OBS_MODES: tuple[str, ...] = ("global", "local")
-# How a policy's actions become controls: "clip" to the actuator ranges, or "affine" from [-1, 1] (HARL).
-ACTION_MAPS: tuple[str, ...] = ("clip", "affine")
-
 # The original multiagent_mujoco's 3x2 splits (consecutive pairs of its 6x1 order, from each foot up), by
 # the labels of gymnasium-robotics' nodes; gymnasium-robotics itself raises "UNKNOWN partitioning config".
 _ORIGINAL_3X2_SPLITS: dict[str, tuple[tuple[str, ...], ...]] = {

@@ -16,11 +16,9 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from madpo.envs._mamujoco import MultiAgentMujocoEnv, build_obs
-from madpo.envs.catalog import check_scenario
+from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, check_scenario
 from madpo.envs.robots import ROBOTS, Locomotion
 from madpo.envs.scenarios import (
-    ACTION_MAPS,
-    OBS_MODES,
     agent_joint_names,
     check_int,
     reference_env,
