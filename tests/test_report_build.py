@@ -84,8 +84,22 @@ def test_tables_index_and_export(main_report) -> None:
     assert aggregates["algorithm"].tolist() == LEGEND and set(stats.AGGREGATE_NAMES) <= set(
         aggregates.columns
     )
+    # the CSVs hold numbers: each estimate as value, ci_low, ci_high (and n where a row counts runs)
+    for name in stats.AGGREGATE_NAMES:
+        value, low, high = (aggregates[f"{name}{s}"] for s in ("", "_ci_low", "_ci_high"))
+        assert value.dtype == float and ((low <= value) & (value <= high)).all(), name
+    assert (
+        "IQM" in (out / "table_aggregates.md").read_text()
+        and " [" in (out / "table_aggregates.md").read_text()
+    )
+    finals = pd.read_csv(out / "table_final_returns.csv")
+    assert finals.loc[finals["task"] == "Ant-2x4", "HAPPO_n"].item() == 2  # the third run stopped early
+    assert finals["MADPO_n"].tolist() == [2, 2, 2, 2] and finals["MADPO"].dtype == float
     improvement = pd.read_csv(out / "table_improvement.csv")
     assert improvement["X"].tolist() == ["HAPPO", "MAPPO"]
+    p = improvement["P(MADPO > X)"]
+    low, high = improvement["P(MADPO > X)_ci_low"], improvement["P(MADPO > X)_ci_high"]
+    assert ((low >= 0) & (low <= p) & (p <= high) & (high <= 1)).all()
     walltime = pd.read_csv(out / "table5_walltime.csv")
     # synthetic.STEPS_PER_SECOND: HAPPO 1000 steps/s -> 1e7 steps in 2h47m; MADPO at 900: 1.11x the time.
     # (steps_per_s carries 2 % noise per iteration, hence the tolerance)

@@ -417,7 +417,7 @@ class _Builder:
                     row[label] = "n/a" if not curves else f"n/a (0/{len(curves)} finished)"
                     continue
                 est = stats.interval_estimate(done[:, None], stats.mean, self.reps.aggregate, self.o.seed)
-                row[label] = f"{tables.fmt_ci(est.point[()], est.low[()], est.high[()], 1)} (n={done.size})"
+                row[label] = tables.CI(est.point[()], est.low[()], est.high[()], n=int(done.size), digits=1)
             rows.append(row)
         self._save_table(
             tables.Table(
@@ -444,7 +444,7 @@ class _Builder:
             {
                 "algorithm": k,
                 "runs": int(np.isfinite(finals[k]).sum()),
-                **{n: tables.fmt_ci(e.point[i], e.low[i], e.high[i]) for i, n in enumerate(names)},
+                **{n: tables.CI(e.point[i], e.low[i], e.high[i]) for i, n in enumerate(names)},
             }
             for k, e in sorted(estimates.items(), key=lambda kv: figures.label_order(kv[0]))
         ]
@@ -481,8 +481,7 @@ class _Builder:
             fig, "fig_improvement", "Probability of improvement of MADPO over each baseline", how_ci
         )
         rows = [
-            {"X": k, "P(MADPO > X)": tables.fmt_ci(e.point[0], e.low[0], e.high[0])}
-            for k, e in estimates.items()
+            {"X": k, "P(MADPO > X)": tables.CI(e.point[0], e.low[0], e.high[0])} for k, e in estimates.items()
         ]
         self._save_table(
             tables.Table("table_improvement", "Probability of improvement", how_ci, pd.DataFrame(rows))
@@ -544,7 +543,7 @@ class _Builder:
                     name: v,
                     "runs": int(np.isfinite(scores).sum()),
                     "runs stopped early": len(early),
-                    "final IQM": tables.fmt_ci(est.point[()], est.low[()], est.high[()]),
+                    "final IQM": tables.CI(est.point[()], est.low[()], est.high[()]),
                 }
             )
         reference = None
@@ -559,7 +558,7 @@ class _Builder:
                         name: f"{BASELINE} (reference)",
                         "runs": int(np.isfinite(scores).sum()),
                         "runs stopped early": 0,
-                        "final IQM": tables.fmt_ci(est.point[()], est.low[()], est.high[()]),
+                        "final IQM": tables.CI(est.point[()], est.low[()], est.high[()]),
                     }
                 )
         how = (

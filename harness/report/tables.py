@@ -1,4 +1,9 @@
-"""Report tables: a caption and a DataFrame, written as Markdown, LaTeX and CSV."""
+"""Report tables: a caption and a DataFrame, written as Markdown, LaTeX and CSV.
+
+A cell that is an estimate holds a CI: Markdown and LaTeX show it as '0.512 [0.401, 0.633]', and the CSV
+spreads it over numeric columns (<column>, <column>_ci_low, <column>_ci_high and, when known, <column>_n),
+so a table can be read back as numbers.
+"""
 
 from __future__ import annotations
 
@@ -30,11 +35,49 @@ class Table:
     frame: pd.DataFrame
 
 
+@dataclass(frozen=True)
+class CI:
+    """A point estimate with its 95% interval and, where it matters, the number of runs behind it."""
+
+    value: float
+    low: float
+    high: float
+    n: int | None = None
+    digits: int = 3
+
+    def __str__(self) -> str:
+        text = fmt_ci(self.value, self.low, self.high, self.digits)
+        return text if self.n is None or text == "n/a" else f"{text} (n={self.n})"
+
+
 def fmt_ci(point: float, low: float, high: float, digits: int = 3) -> str:
     """'0.512 [0.401, 0.633]', or 'n/a' when the estimate is undefined."""
     if not np.isfinite(point):
         return "n/a"
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def numeric(frame: pd.DataFrame) -> pd.DataFrame:
+    """The frame with every CI column spread over value, ci_low, ci_high (and n) columns of numbers; a
+    column's other cells ('n/a', 'n/a (0/3 finished)') become NaN there."""
+    out = {}
+    for column in frame.columns:
+        values = list(frame[column])
+        cis = [v for v in values if isinstance(v, CI)]
+        if not cis:
+            out[column] = values
+            continue
+
+        def part(v: object, name: str) -> float:
+            got = getattr(v, name) if isinstance(v, CI) else None
+            return float(got) if got is not None else np.nan
+
+        out[column] = [part(v, "value") for v in values]
+        out[f"{column}_ci_low"] = [part(v, "low") for v in values]
+        out[f"{column}_ci_high"] = [part(v, "high") for v in values]
+        if any(ci.n is not None for ci in cis):
+            out[f"{column}_n"] = pd.array([v.n if isinstance(v, CI) else None for v in values], dtype="Int64")
+    return pd.DataFrame(out)
 
 
 def fmt_duration(seconds: float) -> str:
@@ -46,7 +89,7 @@ def fmt_duration(seconds: float) -> str:
 
 
 def _cell(value: object) -> str:
-    if isinstance(value, float):
+    if isinstance(value, float | np.floating):
         return "n/a" if not np.isfinite(value) else f"{value:.4g}"
     return str(value)
 
@@ -89,5 +132,5 @@ def write(table: Table, directory: Path) -> list[str]:
     (directory / f"{table.stem}.tex").write_text(
         to_latex(table.frame, f"{table.title}. {table.caption}", table.stem)
     )
-    table.frame.to_csv(directory / f"{table.stem}.csv", index=False)
+    numeric(table.frame).to_csv(directory / f"{table.stem}.csv", index=False)
     return [f"{table.stem}.md", f"{table.stem}.tex", f"{table.stem}.csv"]
