@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -13,7 +14,7 @@ from typer.testing import CliRunner
 from harness.cli import app
 from harness.report import figures, stats
 from harness.report.build import ReportError, ReportOptions, build_report
-from harness.report.synthetic import write_run
+from harness.report.synthetic import STEPS_PER_ITERATION, write_run
 
 ALGOS = ("madpo", "happo", "mappo")
 TASKS = ("Ant-2x4", "HalfCheetah-6x1", "Walker2d-2x3", "Humanoid-17x1")
@@ -294,3 +295,47 @@ def test_figure_functions_show_what_they_are_given() -> None:
     panel = figures.CurvePanel("Ant", np.array([0.0, 1.0]), {"HAPPO": est, "MADPO": est})
     described = figures.describe(figures.curve_figure([panel, panel], "return", "t"))
     assert described["panels"] == ["Ant", "Ant"] and described["legend"] == ["MADPO", "HAPPO"]
+
+
+def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the_runs(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    for seed in (1, 2):
+        write_run(results / "val", "happo", "HalfCheetah-6x1", seed, 10)
+    end = 10 * STEPS_PER_ITERATION  # the runs' last step; the reference ends there too
+    rows = [
+        {
+            "scenario": "HalfCheetah-6x1",
+            "seed": seed,
+            "env_steps": step,
+            "train_return": 10.0 * k,
+            "eval_return": float("nan") if k % 2 else 100.0 * seed + k,
+        }
+        for seed in (1, 2, 3)
+        for k, step in enumerate(range(0, end + 1, end // 10))
+    ]
+    reference = tmp_path / "harl.csv"
+    pd.DataFrame(rows).to_csv(reference, index=False)
+    options = ReportOptions(
+        ["val"],
+        reps=50,
+        results_dir=results,
+        reports_dir=tmp_path / "reports",
+        references=[("HARL HAPPO", reference)],
+    )
+    result = build_report(options)
+    assert result.contents["fig2_task_curves"]["legend"] == ["HAPPO", "HARL HAPPO"]
+    finals = pd.read_csv(result.directory / "table_final_returns.csv")
+    # the reference's final score is its last evaluation (NaN rows skipped): 100 * seed + 10, for 3 seeds
+    assert finals["HARL HAPPO_n"].item() == 3
+    assert finals["HARL HAPPO"].item() == pytest.approx(np.mean([110.0, 210.0, 310.0]))
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("scenario,seed,steps\nHalfCheetah-6x1,1,0\n")
+    with pytest.raises(ReportError, match=r"bad.csv: no column env_steps, train_return, eval_return"):
+        build_report(
+            ReportOptions(
+                ["val"], reps=20, results_dir=results, reports_dir=tmp_path / "r2", references=[("X", bad)]
+            )
+        )
+    cli = CliRunner().invoke(app, ["report", "val", "--results-dir", str(results), "--reference", "nolabel"])
+    assert cli.exit_code == 2 and "--reference 'nolabel': give LABEL=FILE.csv" in cli.output

@@ -38,12 +38,28 @@ def report(
         str,
         typer.Option(help="Returns to report: eval (deterministic evaluations) or train (training episodes)"),
     ] = "eval",
+    reference: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="LABEL=FILE.csv: another code base's curves (columns scenario, seed, env_steps, "
+            "train_return, eval_return) drawn beside the runs as algorithm LABEL; repeatable"
+        ),
+    ] = None,
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
     """Build reports/<name>/: figures (PNG, PDF), tables (Markdown, LaTeX, CSV) and index.md."""
     from harness.report.build import ReportError, ReportOptions, build_report  # pandas, matplotlib, rliable
 
+    references = []
+    for item in reference or []:
+        label, sep, file = item.partition("=")
+        if not sep or not label.strip() or not file:
+            fail(
+                f"--reference {item!r}: give LABEL=FILE.csv, "
+                "e.g. 'HARL HAPPO=docs/validation/harl_reference.csv'"
+            )
+        references.append((label.strip(), Path(file)))
     options = ReportOptions(
         sweeps=list(sweeps or []),
         name=name,
@@ -56,6 +72,7 @@ def report(
         metric=metric,
         results_dir=results_dir,
         reports_dir=reports_dir,
+        references=references,
     )
     try:
         result = build_report(options, echo=lambda line: console.print(line, markup=False, highlight=False))

@@ -30,6 +30,7 @@ from harness.report.load import (
     align,
     final_score,
     load_sweeps,
+    reference_curves,
     return_curves,
     step_grid,
 )
@@ -90,6 +91,8 @@ class ReportOptions:
     results_dir: Path = Path("results")
     reports_dir: Path = Path("reports")
     reference_file: Path = REFERENCE_FILE
+    # another code base's curves drawn beside the runs: ("HARL HAPPO", docs/validation/harl_reference.csv)
+    references: list[tuple[str, Path]] = field(default_factory=list)
 
 
 @dataclass
@@ -153,6 +156,11 @@ class _Builder:
         self.coverage: list[pd.DataFrame] = []
         self.metric = options.metric
         self.curves = return_curves(data, self.metric)
+        for label, path in options.references:
+            try:
+                self.curves.update({c.run.key: c for c in reference_curves(label, path, self.metric)})
+            except ReportDataError as exc:
+                raise ReportError(str(exc)) from None
         self.used: set[str] = set()
         if not self.curves and self.metric == "eval":
             raise ReportError(
