@@ -59,7 +59,7 @@ def test_every_figure_renders_with_its_panels_and_legend(main_report) -> None:
     fig2 = result.contents["fig2_task_curves"]
     assert fig2["panels"] == list(TASKS) and fig2["legend"] == LEGEND
     assert result.contents["fig_aggregates"]["panels"] == list(stats.AGGREGATE_NAMES)
-    assert result.contents["fig_improvement"]["panels"] == ["P(MADPO > X)"]
+    assert result.contents["fig_improvement"]["panels"] == ["P(A > X)"]
     assert result.contents["fig_profiles"]["legend"] == LEGEND
     for stem, content in result.contents.items():
         assert all(n > 0 for n in content["artists"]), f"{stem} has an empty panel"
@@ -97,9 +97,9 @@ def test_tables_index_and_export(main_report) -> None:
     assert finals.loc[finals["task"] == "Ant-2x4", "HAPPO_n"].item() == 2  # the third run stopped early
     assert finals["MADPO_n"].tolist() == [2, 2, 2, 2] and finals["MADPO"].dtype == float
     improvement = pd.read_csv(out / "table_improvement.csv")
-    assert improvement["X"].tolist() == ["HAPPO", "MAPPO"]
-    p = improvement["P(MADPO > X)"]
-    low, high = improvement["P(MADPO > X)_ci_low"], improvement["P(MADPO > X)_ci_high"]
+    assert improvement["A"].tolist() == ["MADPO", "MADPO"] and improvement["X"].tolist() == ["HAPPO", "MAPPO"]
+    p = improvement["P(A > X)"]
+    low, high = improvement["P(A > X)_ci_low"], improvement["P(A > X)_ci_high"]
     assert ((low >= 0) & (low <= p) & (p <= high) & (high <= 1)).all()
     walltime = pd.read_csv(out / "table5_walltime.csv")
     # synthetic.STEPS_PER_SECOND: HAPPO 1000 steps/s -> 1e7 steps in 2h47m; MADPO at 900: 1.11x the time.
@@ -152,13 +152,35 @@ def test_studies_come_from_the_data(tmp_path: Path) -> None:
     alone = build_report(
         ReportOptions(["abl"], reps=20, results_dir=results, reports_dir=tmp_path / "reports")
     )
-    assert any("no main comparison" in w for w in alone.warnings)
-    assert set(alone.contents) == {
-        "fig5_incentive_final",
-        "fig5_incentive_curves",
-        "fig9_order_final",
-        "fig9_order_curves",
-    }
+    # Every arm is a line of the main figures, labelled by the overrides that set it apart; with only
+    # MADPO arms there is nothing for the probability of improvement to compare against.
+    arms = ["MADPO incentive=cs", "MADPO incentive=kl", "MADPO order=default", "MADPO order=specialization"]
+    assert alone.contents["fig2_task_curves"]["legend"] == arms
+    assert sorted(pd.read_csv(alone.directory / "table_aggregates.csv")["algorithm"]) == arms
+    assert "fig_improvement" not in alone.contents
+    assert any("needs a main arm and a baseline" in w for w in alone.warnings)
+    assert {"fig5_incentive_final", "fig5_incentive_curves", "fig9_order_final", "fig9_order_curves"} <= set(
+        alone.contents
+    )
+    assert not any("in no figure" in w for w in alone.warnings)
+    # --main and --baselines pick the pairs: by label or by algorithm
+    picked = build_report(
+        ReportOptions(
+            ["sens"],
+            reps=20,
+            results_dir=results,
+            reports_dir=tmp_path / "picked",
+            main=["MADPO λ=1", "MADPO λ=0"],
+            baselines=["happo"],
+        )
+    )
+    improvement = pd.read_csv(picked.directory / "table_improvement.csv")
+    pairs = sorted(zip(improvement["A"], improvement["X"], strict=True))
+    assert pairs == [("MADPO λ=0", "HAPPO"), ("MADPO λ=1", "HAPPO")]
+    nothing = build_report(
+        ReportOptions(["sens"], reps=20, results_dir=results, reports_dir=tmp_path / "n", main=["hatrpo"])
+    )
+    assert any("--main hatrpo matches no arm" in w for w in nothing.warnings)
     assert sorted(result.contents["fig6_lambda_final"]["legend"]) == ["HAPPO (IQM, 95% CI)", "MADPO"]
     assert result.contents["fig5_incentive_curves"]["legend"] == ["MADPO incentive=cs", "MADPO incentive=kl"]
     lam = pd.read_csv(result.directory / "fig6_lambda.csv")

@@ -45,6 +45,19 @@ def report(
             "train_return, eval_return) drawn beside the runs as algorithm LABEL; repeatable"
         ),
     ] = None,
+    main: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Arms the probability of improvement is computed for, by algorithm (madpo) or label "
+            "('MADPO σ=30'); repeatable (default: madpo)"
+        ),
+    ] = None,
+    baselines: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Arms they are compared with, named the same way; repeatable (default: every other arm)"
+        ),
+    ] = None,
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
@@ -73,6 +86,8 @@ def report(
         results_dir=results_dir,
         reports_dir=reports_dir,
         references=references,
+        main=list(main or ["madpo"]),
+        baselines=list(baselines or []),
     )
     try:
         result = build_report(options, echo=lambda line: console.print(line, markup=False, highlight=False))

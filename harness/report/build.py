@@ -27,6 +27,7 @@ from harness.report.load import (
     Curve,
     ReportData,
     ReportDataError,
+    RunRecord,
     align,
     final_score,
     load_sweeps,
@@ -62,7 +63,6 @@ PAPER_STEPS = 10_000_000  # Table 5 extrapolates to the paper's MA-MuJoCo budget
 PAPER_STEPS_LABEL = "1e7"
 MIN_RUNS = 5  # rliable's advice and the paper's seed count: fewer runs per cell gets a warning
 BASELINE = "HAPPO"
-MAIN = "MADPO"
 DEXHANDS_PREFIX = "MuJoCo-ShadowHand"
 PANEL_GROUPS = (("Ant", "Ant-"), ("HalfCheetah", "HalfCheetah-"), ("Walker2d", "Walker2d-"))
 STUDIES = {
@@ -93,6 +93,10 @@ class ReportOptions:
     reference_file: Path = REFERENCE_FILE
     # another code base's curves drawn beside the runs: ("HARL HAPPO", docs/validation/harl_reference.csv)
     references: list[tuple[str, Path]] = field(default_factory=list)
+    # what the probability of improvement compares: arms named by label or algorithm (default: MADPO's
+    # arms against every other arm)
+    main: list[str] = field(default_factory=lambda: ["madpo"])
+    baselines: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -136,6 +140,19 @@ def label_of(algorithm: str) -> str:
     return algorithm.upper()
 
 
+# How an arm's label names the overrides that set it apart: the paper's symbols where it has them.
+OVERRIDE_NAMES = {"algo.sigma": "σ", "algo.lam": "λ"}
+
+
+def arm_label(run: RunRecord) -> str:
+    """'HAPPO', or the algorithm and the overrides that set the run apart: 'MADPO σ=30'."""
+    extra = ", ".join(
+        f"{OVERRIDE_NAMES.get(k, k.removeprefix('algo.'))}={_fmt_value(v)}"
+        for k, v in sorted(run.variant_overrides.items())
+    )
+    return f"{label_of(run.algorithm)} {extra}" if extra else label_of(run.algorithm)
+
+
 def _fmt_value(value: object) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
@@ -173,7 +190,10 @@ class _Builder:
                 f"no return curves in sweeps {', '.join(self._sweeps())} (no run logged an episode return "
                 "yet)"
             )
-        self.main = [c for c in self.curves.values() if not c.run.variant_overrides]
+        # Every arm (algorithm plus the overrides that set its runs apart) is a line of the main figures;
+        # the runs without overrides are each algorithm's plain arm (the studies' HAPPO reference).
+        self.main = list(self.curves.values())
+        self.plain = [c for c in self.main if not c.run.variant_overrides]
         without = [r.key for r in data.runs if r.has_log and r.key not in self.curves]
         if without:
             why = "no evaluation yet" if self.metric == "eval" else "no finished episode yet"
@@ -304,7 +324,7 @@ class _Builder:
         )
 
     def per_task_curves(self) -> None:
-        lines = self._by_label(self.main, lambda c: label_of(c.run.algorithm))
+        lines = self._by_label(self.main, lambda c: arm_label(c.run))
         tasks = _ordered_tasks({c.run.scenario for c in self.main})
         panels = [
             p
@@ -327,7 +347,7 @@ class _Builder:
         )
 
     def iqm_curves(self) -> None:
-        lines = self._by_label(self.main, lambda c: label_of(c.run.algorithm))
+        lines = self._by_label(self.main, lambda c: arm_label(c.run))
         present = {c.run.scenario for c in self.main}
         groups = [
             (
@@ -374,7 +394,7 @@ class _Builder:
                 "aggregates, probability of improvement, profiles); only the studies are shown"
             )
             return
-        lines = self._by_label(self.main, lambda c: label_of(c.run.algorithm))
+        lines = self._by_label(self.main, lambda c: arm_label(c.run))
         tasks_all = _ordered_tasks({c.run.scenario for c in self.main})
         finals, early_all = {}, []
         for label, by_task in lines.items():
@@ -461,39 +481,60 @@ class _Builder:
         )
 
     def _improvement(self, finals: dict[str, np.ndarray], how: str) -> None:
-        if MAIN not in finals or len(finals) < 2:
-            self.result.warnings.append("probability of improvement needs MADPO and a baseline: skipped")
+        pairs = self._improvement_pairs(list(finals))
+        if not pairs:
             return
-        estimates = {}
-        for other in sorted(finals, key=figures.label_order):
-            if other != MAIN:
-                estimates[other] = stats.paired_interval_estimate(
-                    finals[MAIN],
-                    finals[other],
-                    stats.probability_of_improvement,
-                    self.reps.improvement,
-                    self.o.seed,
-                )
+        estimates = {
+            f"{arm} > {other}": stats.paired_interval_estimate(
+                finals[arm],
+                finals[other],
+                stats.probability_of_improvement,
+                self.reps.improvement,
+                self.o.seed,
+            )
+            for arm, other in pairs
+        }
         how_ci = how + (
-            "P(MADPO > X): Mann-Whitney probability per task, averaged over tasks; 95% "
-            "stratified-bootstrap CIs "
+            "P(A > X): the probability that a run of arm A scores above a run of arm X (Mann-Whitney), per "
+            "task, averaged over tasks; 95% stratified-bootstrap CIs "
             f"(independent resampling of both, {self.reps.improvement} reps)."
         )
         fig = figures.interval_figure(
-            estimates,
-            ["P(MADPO > X)"],
-            "probability of improvement",
-            "Probability of improvement of MADPO over X",
+            estimates, ["P(A > X)"], "probability of improvement", "Probability of improvement of A over X"
         )
-        self._save_figure(
-            fig, "fig_improvement", "Probability of improvement of MADPO over each baseline", how_ci
-        )
+        self._save_figure(fig, "fig_improvement", "Probability of improvement", how_ci)
         rows = [
-            {"X": k, "P(MADPO > X)": tables.CI(e.point[0], e.low[0], e.high[0])} for k, e in estimates.items()
+            {"A": arm, "X": other, "P(A > X)": tables.CI(e.point[0], e.low[0], e.high[0])}
+            for (arm, other), e in zip(pairs, estimates.values(), strict=True)
         ]
         self._save_table(
             tables.Table("table_improvement", "Probability of improvement", how_ci, pd.DataFrame(rows))
         )
+
+    def _improvement_pairs(self, arms: list[str]) -> list[tuple[str, str]]:
+        """(A, X) for every arm A that --main names and every arm X that --baselines names (default: every
+        arm that is not an A). A name matches an arm by its label ("MADPO σ=30") or its algorithm (madpo)."""
+        algorithm = {arm_label(c.run): c.run.algorithm.lower() for c in self.main}
+
+        def named(names: list[str], flag: str) -> list[str]:
+            wanted = {n.lower() for n in names}
+            found = [a for a in arms if a.lower() in wanted or algorithm.get(a) in wanted]
+            if not found:
+                self.result.warnings.append(
+                    f"probability of improvement: {flag} {', '.join(names)} matches no arm (arms: "
+                    f"{', '.join(arms)}); skipped"
+                )
+            return found
+
+        main = named(self.o.main, "--main")
+        if not main:
+            return []
+        others = [a for a in arms if a not in main]
+        baselines = named(self.o.baselines, "--baselines") if self.o.baselines else others
+        pairs = [(a, x) for a in main for x in baselines if x != a]
+        if not pairs:
+            self.result.warnings.append("probability of improvement needs a main arm and a baseline: skipped")
+        return pairs
 
     def _profiles(self, finals: dict[str, np.ndarray], how: str) -> None:
         values = np.concatenate([v[np.isfinite(v)] for v in finals.values()])
@@ -555,7 +596,7 @@ class _Builder:
                 }
             )
         reference = None
-        happo = self._by_label(self.main, lambda c: label_of(c.run.algorithm)).get(BASELINE, {})
+        happo = self._by_label(self.plain, lambda c: label_of(c.run.algorithm)).get(BASELINE, {})
         if happo and all(t in happo for t in tasks):
             scores, _ = self._final_matrix(happo, tasks)
             if np.isfinite(scores).any():
@@ -621,13 +662,13 @@ class _Builder:
     def wall_time(self) -> None:
         tidy = self.data.tidy
         sps = tidy[tidy["metric"] == metrics.STEPS_PER_S]
-        # Every run without overrides counts, whether or not an episode has ended yet.
-        main_keys = {r.key for r in self.data.runs if not r.variant_overrides}
-        sps = sps[(sps["sweep"].astype(str) + "/" + sps["cell"].astype(str)).isin(main_keys)]
+        # Every run counts, per arm, whether or not an episode has ended yet.
+        arm_of = {r.key: arm_label(r) for r in self.data.runs}
+        sps = sps.assign(arm=(sps["sweep"].astype(str) + "/" + sps["cell"].astype(str)).map(arm_of))
         if sps.empty:
             return
         rows = []
-        for (algorithm, scenario), frame in sps.groupby(["algorithm", "scenario"], observed=True):
+        for (arm, scenario), frame in sps.groupby(["arm", "scenario"], observed=True):
             per_run = []
             for _, run in frame.groupby(["sweep", "cell"], observed=True):
                 run = run.sort_values("iteration")
@@ -641,7 +682,7 @@ class _Builder:
                 rows.append(
                     {
                         "task": scenario,
-                        "algorithm": label_of(algorithm),
+                        "algorithm": arm,
                         "runs": len(per_run),
                         "sps": float(np.mean(per_run)),
                     }
