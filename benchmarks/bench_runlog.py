@@ -14,9 +14,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 from mcap.reader import make_reader
+from mcap.writer import IndexType
 
+from harness import runlog
 from harness.runlog import McapSink, read_run
 from madpo.sink import TOPIC_EPISODE, TOPIC_ITERATION
 
@@ -120,6 +123,22 @@ def main() -> None:
             f"(read_run takes {ours / theirs:.2f}x its time)"
         )
         print(f"  250 such logs with read_run:      {250 * ours:7.1f} s  (target: well under 0.1 s per log)")
+
+        # Message indexes (written since viewers need them) against the layout without them, same records.
+        before = tmp_dir / "no_message_indexes.mcap"
+        with mock.patch.object(
+            runlog, "_INDEX_TYPES", IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT
+        ):
+            _write_log(before, ITERATIONS, flush_each_iteration=True)
+        assert read_run(before).records == read_run(log_path).records
+        without = _median_seconds(lambda: read_run(before), 15)
+        now = _median_seconds(lambda: read_run(log_path), 15)
+        print("message indexes, the same 500-iteration log read by read_run:")
+        print(f"  without (before): {without * 1e3:7.1f} ms, {before.stat().st_size / 1024:6.0f} KiB")
+        print(
+            f"  with (now):       {now * 1e3:7.1f} ms, {size_kib:6.0f} KiB   "
+            f"({now / without:.2f}x the read time, {len(data) / before.stat().st_size:.2f}x the size)"
+        )
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from typing import Any
 
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
+from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
@@ -35,9 +36,9 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 # A chunk also closes when its uncompressed size passes this, whatever the timer says.
 CHUNK_SIZE = 256 * 1024
 
-# Message indexes are left out: chunks are small and every reader here reads whole chunks, and
-# parsing the indexes cost a third of the read time.
-_INDEX_TYPES = IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT
+# Every index, message indexes included: viewers (Foxglove's McapIndexedReader, `mcap cat`) seek through
+# them and refuse a chunk index without them. This module's reader reads chunks whole and skips them.
+_INDEX_TYPES = IndexType.ALL
 
 # What a truncated or damaged file raises inside the mcap reader.
 _END_OF_DATA = (
@@ -90,11 +91,19 @@ class _StrictBytes(io.BytesIO):
         return data
 
 
+_SKIPPED = object()  # what _StrictStreamReader returns for a record it skips
+
+
 class _StrictStreamReader(StreamReader):
     """mcap's StreamReader, except that a record of unknown type is damage, not something to skip:
     this writer writes none, and a flipped opcode would otherwise drop a chunk without a word."""
 
     def _read_record(self, opcode: int, length: int) -> Any:
+        if opcode == Opcode.MESSAGE_INDEX:
+            # Redundant for a front-to-back read (the chunk holds the messages, its CRC guards them), and
+            # parsing one costs more than the chunk: skip its bytes (a cut one still reads as truncation).
+            self._stream.read(length)
+            return _SKIPPED
         record = super()._read_record(opcode, length)
         if record is None:
             raise McapError(f"unknown record opcode {opcode:#04x}")

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType, Writer
 
 from harness import runlog
 from harness.runlog import McapSink, RunLogError, iter_topic, read_run
@@ -27,6 +30,18 @@ def _iteration_record(i: int) -> dict[str, Any]:
 
 def _episode_record(i: int, j: int) -> dict[str, Any]:
     return {"iteration": i, "env_steps": 4000 * i + 1000 * j, "return": float(i + j), "length": 1000}
+
+
+def _last_chunk_end(data: bytes) -> int:
+    """Where the file's last chunk record ends (message indexes follow each chunk)."""
+    at, end = len(runlog.MCAP_MAGIC), None
+    while at + 9 <= len(data):
+        opcode, length = data[at], int.from_bytes(data[at + 1 : at + 9], "little")
+        if opcode == 0x06:  # Chunk
+            end = at + 9 + length
+        at += 9 + length
+    assert end is not None, "no chunk"
+    return end
 
 
 def _write_run(
@@ -242,7 +257,7 @@ def test_begin_on_a_damaged_log_keeps_exactly_the_earlier_iterations(tmp_path: P
     path = tmp_path / "run.mcap"
     _write_run(path, range(8), close=False)  # the first attempt dies without a footer...
     data = path.read_bytes()
-    path.write_bytes(data[:-7])  # ...in the middle of writing its last chunk
+    path.write_bytes(data[: _last_chunk_end(data) - 7])  # ...in the middle of writing its last chunk
     assert _iterations(read_run(path).records[TOPIC_ITERATION]) == list(range(7))
 
     _write_run(path, range(5, 10), start=5)  # resumed from a checkpoint at iteration 5
@@ -346,3 +361,33 @@ def test_topic_filter_and_iter_topic(tmp_path: Path) -> None:
     assert list(read_run(path, topics=[TOPIC_EPISODE]).records) == [TOPIC_EPISODE]
     assert list(iter_topic(path, TOPIC_ITERATION)) == written[TOPIC_ITERATION]
     assert list(iter_topic(path, "no-such-topic")) == []
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="needs node")
+def test_the_typescript_reader_check_passes_sink_logs_and_catches_a_log_without_message_indexes() -> None:
+    import conftest  # tests/conftest.py: the session-end check over every log the suite writes
+
+    if conftest._ts_reader_missing():
+        pytest.skip(conftest._ts_reader_missing())
+    # outside the session's tmp_path root, which the session-end check reads: this log is bad on purpose
+    with tempfile.TemporaryDirectory() as tmp:
+        _check_an_old_and_a_new_log(Path(tmp))
+
+
+def _check_an_old_and_a_new_log(tmp_path: Path) -> None:
+    import conftest
+
+    _write_run(tmp_path / "sink.mcap", range(40))
+    # the layout madpo wrote before message indexes: Foxglove's indexed reader refuses it
+    with open(tmp_path / "old.mcap", "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD, index_types=IndexType.CHUNK | IndexType.METADATA)
+        writer.start()
+        schema = writer.register_schema("iteration", "jsonschema", b'{"type":"object"}')
+        channel = writer.register_channel("iteration", "json", schema)
+        for i in range(40):
+            writer.add_message(channel, i + 1, json.dumps({"iteration": i}).encode(), i + 1, i)
+        writer.finish()
+    checked, failures = conftest.check_logs_with_typescript(tmp_path)
+    assert checked == 2
+    assert len(failures) == 1 and failures[0].startswith(f"{tmp_path / 'old.mcap'}: ")
+    assert "message indexes" in failures[0]
