@@ -20,9 +20,9 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed  ## Create .venv and install madpo with its pinned dependencies
 
-run: install  ## Install, then run the main job on its default: the smoke sweep and its report
-	$(VENV)/bin/madpo sweep sweeps/smoke.yaml --workers $(WORKERS)
-	$(VENV)/bin/madpo report smoke --iqm
+run: install  ## Install, then run the main job on its default: the demo sweep (HAPPO vs MADPO on HalfCheetah-6x1, 4 cells of 3e5 steps) and its report
+	$(VENV)/bin/madpo sweep sweeps/demo.yaml --workers $(WORKERS)
+	$(VENV)/bin/madpo report demo --iqm
 
 test: install  ## Lint, format check, and the whole test suite
 	$(VENV)/bin/ruff check madpo harness tests benchmarks
