@@ -117,8 +117,11 @@ def _default_train_fn() -> TrainFn:
 
 def _default_sink_factory() -> SinkFactory:
     from harness.runlog import McapSink
+    from harness.tensorboard import with_tensorboard
 
-    return lambda path, flush_seconds: McapSink(path, flush_seconds=flush_seconds)
+    return lambda path, flush_seconds: with_tensorboard(
+        McapSink(path, flush_seconds=flush_seconds), path.parent
+    )
 
 
 def _jsonable(summary: Any) -> Any:

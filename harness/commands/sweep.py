@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import time
 from pathlib import Path
@@ -41,9 +42,16 @@ def sweep_command(
     detach: Annotated[
         bool, typer.Option(help="Return after submitting (executors whose jobs outlive this command)")
     ] = False,
+    tensorboard: Annotated[
+        bool, typer.Option(help="Also write TensorBoard events beside each cell's run.mcap as it runs")
+    ] = False,
 ) -> None:
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
+    from harness import tensorboard as tb
+
+    if tensorboard:
+        os.environ[tb.ENV_SWITCH] = "1"  # the workers inherit it (local processes; Slurm exports the env)
 
     if executor not in EXECUTORS:
         fail(f"--executor {executor!r}: unknown executor; valid executors: {', '.join(EXECUTORS)}")

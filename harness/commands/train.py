@@ -47,11 +47,15 @@ def train(
         "--run-dir",
         help="Run directory (default results/train/<algo>-<env>-s<seed>); resumes if it holds one",
     ),
+    tensorboard: bool = typer.Option(  # noqa: B008
+        False, "--tensorboard", help="Also write TensorBoard events to RUN_DIR/tensorboard/ as the run goes"
+    ),
 ) -> None:
     """Train one run; resumes from the run directory's checkpoint if there is one."""
     # The learning code (torch, MuJoCo, Hydra) loads here, not when the command line starts.
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from harness import tensorboard as tb
     from harness.runlog import McapSink
     from madpo import metrics as M
     from madpo.config import ConfigError, compose_config
@@ -64,7 +68,11 @@ def train(
     run_dir = run_dir or default_run_dir(cfg.algo.name, cfg.env.name, cfg.seed)
     try:
         _write_config(run_dir, cfg)
-        sink = McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds)
+        if tensorboard:
+            os.environ[tb.ENV_SWITCH] = "1"
+        sink = tb.with_tensorboard(
+            McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds), run_dir
+        )
     except OSError as exc:
         fail_unwritable(exc, run_dir, "--run-dir")
     columns = (

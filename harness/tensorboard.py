@@ -1,0 +1,128 @@
+"""Run metrics in TensorBoard: live, beside run.mcap, or converted afterwards from finished MCAP logs.
+
+run.mcap stays the record of truth (crash-safe, resumable, what the report reads); the TensorBoard event
+files in <run dir>/tensorboard/ are a view of it for the tool researchers already have open. Every numeric
+field of a record becomes the scalar "<topic>/<field>" at the record's env steps.
+
+Live logging is switched on for a process and the workers it starts by MADPO_TENSORBOARD=1 (`madpo train
+--tensorboard`, `madpo sweep --tensorboard`); `madpo export tensorboard PATH` converts logs already written.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from madpo.sink import MetricSink
+
+ENV_SWITCH = "MADPO_TENSORBOARD"
+EVENTS_DIR = "tensorboard"
+STEP_FIELD = "env_steps"
+_NOT_SCALARS = {"iteration", STEP_FIELD}
+
+
+def enabled() -> bool:
+    return os.environ.get(ENV_SWITCH) == "1"
+
+
+def scalars(topic: str, record: dict[str, Any]) -> dict[str, float]:
+    """The record's finite numbers as TensorBoard tags (booleans and non-numbers left out)."""
+    out = {}
+    for key, value in record.items():
+        if key in _NOT_SCALARS or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if math.isfinite(value):
+            out[f"{topic}/{key}"] = float(value)
+    return out
+
+
+def _step(record: dict[str, Any]) -> int:
+    step = record.get(STEP_FIELD, record.get("iteration", 0))
+    return int(step) if isinstance(step, int | float) and not isinstance(step, bool) else 0
+
+
+class TensorBoardSink:
+    """A MetricSink writing TensorBoard events into `log_dir`.
+
+    A resumed run (begin with start_iteration > 0) opens its writer at its first record with that record's
+    step as `purge_step`, so TensorBoard hides what the interrupted attempt wrote from there on."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = Path(log_dir)
+        self._writer: Any = None
+        self._resumed = False
+
+    def begin(self, start_iteration: int) -> None:
+        self._resumed = start_iteration > 0
+
+    def write(self, topic: str, record: dict[str, Any]) -> None:
+        step = _step(record)
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.log_dir), purge_step=step if self._resumed else None)
+        for tag, value in scalars(topic, record).items():
+            self._writer.add_scalar(tag, value, global_step=step)
+
+    def set_metadata(self, name: str, data: dict[str, str]) -> None:
+        pass  # config and versions live in run.mcap and config.yaml
+
+    def flush(self) -> None:
+        if self._writer is not None:
+            self._writer.flush()
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+class TeeSink:
+    """Hands every call to each sink in turn: run.mcap first, so it has a record before any view does."""
+
+    def __init__(self, *sinks: MetricSink) -> None:
+        self.sinks = sinks
+
+    def begin(self, start_iteration: int) -> None:
+        for sink in self.sinks:
+            sink.begin(start_iteration)
+
+    def write(self, topic: str, record: dict[str, Any]) -> None:
+        for sink in self.sinks:
+            sink.write(topic, record)
+
+    def set_metadata(self, name: str, data: dict[str, str]) -> None:
+        for sink in self.sinks:
+            sink.set_metadata(name, data)
+
+    def flush(self) -> None:
+        for sink in self.sinks:
+            sink.flush()
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+
+
+def with_tensorboard(sink: MetricSink, run_dir: Path) -> MetricSink:
+    """`sink`, teed into <run_dir>/tensorboard/ when live TensorBoard logging is switched on."""
+    return TeeSink(sink, TensorBoardSink(Path(run_dir) / EVENTS_DIR)) if enabled() else sink
+
+
+def export_log(log_path: Path) -> Path:
+    """Convert one run log (complete, or as much as a damaged one holds) into <its dir>/tensorboard/,
+    replacing earlier events there; returns that directory."""
+    from harness.runlog import read_run
+
+    log = read_run(log_path)
+    out = log_path.parent / EVENTS_DIR
+    shutil.rmtree(out, ignore_errors=True)
+    sink = TensorBoardSink(out)
+    for topic, records in log.records.items():
+        for record in records:
+            sink.write(topic, record)
+    sink.close()
+    return out
