@@ -361,3 +361,38 @@ def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the
         )
     cli = CliRunner().invoke(app, ["report", "val", "--results-dir", str(results), "--reference", "nolabel"])
     assert cli.exit_code == 2 and "--reference 'nolabel': give LABEL=FILE.csv" in cli.output
+
+
+def test_marl_eval_export_is_what_marl_evals_own_loader_reads(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    for task in ("HalfCheetah-6x1", "Ant-4x2"):
+        for seed in (1, 2):
+            write_run(results / "me", "happo", task, seed, 10)
+            write_run(results / "me", "madpo", task, seed, 10, overrides={"algo.sigma": 30.0})
+    options = ReportOptions(
+        ["me"], reps=20, export="marl-eval", results_dir=results, reports_dir=tmp_path / "r"
+    )
+    result = build_report(options)
+    data = json.loads((result.directory / "marl_eval.json").read_text())
+    # the documented schema: environment -> task -> algorithm -> run -> step_k / absolute_metrics
+    assert list(data) == ["mamujoco"] and sorted(data["mamujoco"]) == ["Ant-4x2", "HalfCheetah-6x1"]
+    cheetah = data["mamujoco"]["HalfCheetah-6x1"]
+    assert sorted(cheetah) == ["happo", "madpo σ=30"] and sorted(cheetah["happo"]) == ["run_1", "run_2"]
+    run = cheetah["happo"]["run_1"]
+    steps = [k for k in run if k.startswith("step_")]
+    assert steps == [f"step_{i}" for i in range(len(steps))] and len(steps) >= 2
+    counts = [run[k]["step_count"] for k in steps]
+    assert counts == sorted(counts) and all(isinstance(c, int) for c in counts)
+    assert all(len(run[k]["return"]) == 1 for k in steps)
+    assert run["absolute_metrics"]["return"] == run[steps[-1]]["return"]
+    # and marl-eval's own pipeline reads it (installed --no-deps by .ci/run; its pins clash with ours)
+    processing = pytest.importorskip("marl_eval.utils.data_processing_utils")
+    processed = processing.data_process_pipeline(raw_data=data, metrics_to_normalize=["return"])
+    final, curves = processing.create_matrices_for_rliable(processed, "mamujoco", ["return"])
+    final, curves = (
+        final["mean_norm_return"],
+        curves["mean_norm_return"],
+    )  # marl-eval's names after its pipeline
+    assert final["happo"].shape == (2, 2) and final["madpo σ=30"].shape == (2, 2)  # runs x tasks
+    assert curves["happo"].shape == (2, 2, len(steps))  # runs x tasks x logged steps
+    assert ((final["happo"] >= 0) & (final["happo"] <= 1)).all()  # min/max normalised

@@ -24,7 +24,11 @@ def report(
         bool, typer.Option(help="Add the paper's Fig. 4: IQM of normalised return vs steps")
     ] = False,
     export: Annotated[
-        str | None, typer.Option(help=f"Also write the tidy table: {' or '.join(EXPORT_FORMATS)}")
+        str | None,
+        typer.Option(
+            help=f"Also write {' or '.join(EXPORT_FORMATS)}: the tidy table (csv, parquet) or "
+            "marl-eval's JSON of the return curves (marl_eval.json)"
+        ),
     ] = None,
     strict: Annotated[bool, typer.Option(help="Fail when any cell has no complete result")] = False,
     reps: Annotated[

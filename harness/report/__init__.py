@@ -6,5 +6,5 @@ figures.py and tables.py draw and write; build.py decides what applies and write
 
 # The choices `madpo report` offers; here, so that the command line lists them without importing pandas,
 # matplotlib and rliable (about two seconds).
-EXPORT_FORMATS = ("csv", "parquet")
+EXPORT_FORMATS = ("csv", "parquet", "marl-eval")
 NORMALIZATIONS = ("reference", "minmax")

@@ -35,6 +35,8 @@ from harness.report.load import (
     return_curves,
     step_grid,
 )
+from harness.report.marl_eval import FILE_NAME as MARL_EVAL_FILE
+from harness.report.marl_eval import write_marl_eval
 from harness.report.normalize import (
     MODES,
     REFERENCE_FILE,
@@ -881,7 +883,9 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
                 f"{len(unused)} runs are in no figure (their overrides match no study): "
                 + "; ".join(f"{r.key} {r.overrides_json}" for r in unused)
             )
-        if options.export:
+        if options.export == "marl-eval":
+            write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), arm_label)
+        elif options.export:
             export = work / f"tidy.{options.export}"
             if options.export == "csv":
                 data.tidy.to_csv(export, index=False)
