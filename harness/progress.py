@@ -135,12 +135,14 @@ def _float(value: Any) -> float | None:
 
 
 def compact_count(n: int) -> str:
-    """Step counts in at most 6 characters: 4,000 / 848k / 1M / 2.5M."""
+    """Step counts in at most 6 characters: 4,000 / 848k / 1M / 2.5M / 1.23G."""
     if n < 10_000:
         return f"{n:,}"
     if n < 1_000_000:
         return f"{n / 1e3:.0f}k" if n < 999_500 else "1M"
-    return f"{n / 1e6:.3g}M"
+    if n < 999_500_000:
+        return f"{n / 1e6:.3g}M"
+    return f"{n / 1e9:.3g}G"
 
 
 def format_duration(seconds: float | None) -> str:

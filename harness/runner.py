@@ -26,6 +26,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
+from harness.tensorboard import with_tensorboard
 from madpo.sink import MetricSink
 
 TrainFn = Callable[[DictConfig, Path, MetricSink, "Callable[[dict], None] | None"], dict]
@@ -171,7 +172,9 @@ def run_cell(
             key: str(state[key]) for key in ("sweep", "cell_id", "algo", "env", "seed") if key in state
         }
         cell_metadata["overrides"] = json.dumps(state.get("overrides", {}), sort_keys=True)
-        sink = _CellSink(make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds)), cell_metadata)
+        log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
+        steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
+        sink = _CellSink(with_tensorboard(log_sink, cell_dir, steps_per_iteration), cell_metadata)
         progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
         try:
             train_start = time.perf_counter()

@@ -47,23 +47,29 @@ def _step(record: dict[str, Any]) -> int:
 class TensorBoardSink:
     """A MetricSink writing TensorBoard events into `log_dir`.
 
-    A resumed run (begin with start_iteration > 0) opens its writer at its first record with that record's
-    step as `purge_step`, so TensorBoard hides what the interrupted attempt wrote from there on."""
+    A resumed run (begin with start_iteration > 0) opens its writer with `purge_step` at the first env step
+    of its start iteration (start_iteration x steps_per_iteration + 1), so TensorBoard hides what the
+    interrupted attempt wrote from there on; without steps_per_iteration, at its first record's step."""
 
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, steps_per_iteration: int | None = None) -> None:
         self.log_dir = Path(log_dir)
+        self.steps_per_iteration = steps_per_iteration
         self._writer: Any = None
-        self._resumed = False
+        self._start_iteration = 0
 
     def begin(self, start_iteration: int) -> None:
-        self._resumed = start_iteration > 0
+        self._start_iteration = start_iteration
 
     def write(self, topic: str, record: dict[str, Any]) -> None:
         step = _step(record)
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._writer = SummaryWriter(str(self.log_dir), purge_step=step if self._resumed else None)
+            purge = None
+            if self._start_iteration > 0:
+                spi = self.steps_per_iteration
+                purge = self._start_iteration * spi + 1 if spi else step
+            self._writer = SummaryWriter(str(self.log_dir), purge_step=purge)
         for tag, value in scalars(topic, record).items():
             self._writer.add_scalar(tag, value, global_step=step)
 
@@ -107,9 +113,11 @@ class TeeSink:
             sink.close()
 
 
-def with_tensorboard(sink: MetricSink, run_dir: Path) -> MetricSink:
+def with_tensorboard(sink: MetricSink, run_dir: Path, steps_per_iteration: int | None = None) -> MetricSink:
     """`sink`, teed into <run_dir>/tensorboard/ when live TensorBoard logging is switched on."""
-    return TeeSink(sink, TensorBoardSink(Path(run_dir) / EVENTS_DIR)) if enabled() else sink
+    if not enabled():
+        return sink
+    return TeeSink(sink, TensorBoardSink(Path(run_dir) / EVENTS_DIR, steps_per_iteration))
 
 
 def export_log(log_path: Path) -> Path:

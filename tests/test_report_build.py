@@ -351,6 +351,28 @@ def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the
     assert finals["HARL HAPPO_n"].item() == 3
     assert finals["HARL HAPPO"].item() == pytest.approx(np.mean([110.0, 210.0, 310.0]))
 
+    # a reference that ran twice as long is scored where the sweep's runs end, and does not make them
+    # look unfinished
+    longer = tmp_path / "longer.csv"
+    extra = [
+        {**r, "env_steps": r["env_steps"] + end, "eval_return": 9999.0} for r in rows if r["env_steps"] > 0
+    ]
+    pd.DataFrame(rows + extra).to_csv(longer, index=False)
+    options.references = [("HARL HAPPO", longer)]
+    again = pd.read_csv(build_report(options).directory / "table_final_returns.csv")
+    assert again["HARL HAPPO"].item() == pytest.approx(finals["HARL HAPPO"].item())
+    assert again["HAPPO_n"].item() == 2
+    with pytest.raises(ReportError, match="--reference 'happo': the sweeps have an algorithm of that name"):
+        build_report(
+            ReportOptions(
+                ["val"],
+                reps=20,
+                results_dir=results,
+                reports_dir=tmp_path / "r3",
+                references=[("happo", reference)],
+            )
+        )
+
     bad = tmp_path / "bad.csv"
     bad.write_text("scenario,seed,steps\nHalfCheetah-6x1,1,0\n")
     with pytest.raises(ReportError, match=r"bad.csv: no column env_steps, train_return, eval_return"):
@@ -378,6 +400,13 @@ def test_marl_eval_export_is_what_marl_evals_own_loader_reads(tmp_path: Path) ->
     assert list(data) == ["mamujoco"] and sorted(data["mamujoco"]) == ["Ant-4x2", "HalfCheetah-6x1"]
     cheetah = data["mamujoco"]["HalfCheetah-6x1"]
     assert sorted(cheetah) == ["happo", "madpo σ=30"] and sorted(cheetah["happo"]) == ["run_1", "run_2"]
+    # the same steps for every arm and run of a task, as marl-eval looks them up
+    grids = {
+        tuple(r[k]["step_count"] for k in r if k.startswith("step_"))
+        for a in cheetah.values()
+        for r in a.values()
+    }
+    assert len(grids) == 1
     run = cheetah["happo"]["run_1"]
     steps = [k for k in run if k.startswith("step_")]
     assert steps == [f"step_{i}" for i in range(len(steps))] and len(steps) >= 2
@@ -396,3 +425,27 @@ def test_marl_eval_export_is_what_marl_evals_own_loader_reads(tmp_path: Path) ->
     assert final["happo"].shape == (2, 2) and final["madpo σ=30"].shape == (2, 2)  # runs x tasks
     assert curves["happo"].shape == (2, 2, len(steps))  # runs x tasks x logged steps
     assert ((final["happo"] >= 0) & (final["happo"] <= 1)).all()  # min/max normalised
+    # an unbalanced grid (one arm with a run more) is refused in one line, not written to fail in marl-eval
+    write_run(results / "me", "happo", "Ant-4x2", 3, 10)
+    with pytest.raises(ReportError, match=r"same number of finished runs .*happo on Ant-4x2: 3"):
+        build_report(options)
+
+
+def test_an_arm_on_fewer_tasks_is_left_out_of_the_aggregates_instead_of_shrinking_them(
+    tmp_path: Path,
+) -> None:
+    results = tmp_path / "results"
+    for task in ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1"):
+        for seed in (1, 2):
+            write_run(results / "main", "happo", task, seed, 10)
+            write_run(results / "main", "madpo", task, seed, 10)
+    for seed in (1, 2):  # a sigma study beside it, on one task only
+        write_run(results / "sig", "madpo", "Ant-4x2", seed, 10, overrides={"algo.sigma": 30.0})
+    result = build_report(ReportOptions([], reps=20, results_dir=results, reports_dir=tmp_path / "r"))
+    aggregates = pd.read_csv(result.directory / "table_aggregates.csv")
+    assert sorted(aggregates["algorithm"]) == ["HAPPO", "MADPO"]
+    assert (aggregates["runs"] == 6).all()  # over all three tasks
+    assert any("left out of the final aggregates" in w and "MADPO σ=30" in w for w in result.warnings)
+    # it is still a line of the per-task figure and a column of the per-task table
+    assert "MADPO σ=30" in result.contents["fig2_task_curves"]["legend"]
+    assert "MADPO σ=30" in pd.read_csv(result.directory / "table_final_returns.csv").columns

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import pytest
 from rich.console import Console
+from typer.testing import CliRunner
 
+from harness.cli import app
 from harness.console import fitted_table
 from harness.progress import CellRow, SweepSnapshot, compact_count, render
 
@@ -27,7 +30,8 @@ def row(cell_id: str, status: str, steps: int, total: int, rate: float | None) -
 @pytest.mark.parametrize(
     ("n", "text"),
     [(0, "0"), (4_000, "4,000"), (9_999, "9,999"), (10_000, "10k"), (848_000, "848k"), (999_499, "999k")]
-    + [(999_500, "1M"), (1_000_000, "1M"), (2_500_000, "2.5M"), (10_000_000, "10M"), (123_456_789, "123M")],
+    + [(999_500, "1M"), (1_000_000, "1M"), (2_500_000, "2.5M"), (10_000_000, "10M"), (123_456_789, "123M")]
+    + [(999_499_999, "999M"), (1_234_567_890, "1.23G")],
 )
 def test_step_counts_are_compact(n: int, text: str) -> None:
     assert compact_count(n) == text
@@ -70,3 +74,12 @@ def test_optional_columns_are_dropped_only_as_far_as_needed() -> None:
     for width, shown in [(70, "wxyz"), (60, "wxy"), (50, "wx")]:
         lines = printed(fitted_table(header, rows, width, optional=["z", "y"]), 200)
         assert "".join(lines[0].split()) == shown, width
+
+
+def test_a_narrow_terminal_gets_whole_values_from_the_commands(tmp_path: Path) -> None:
+    name = "a_sweep_with_a_name_longer_than_the_terminal"
+    (tmp_path / name).mkdir()
+    (tmp_path / name / "sweep.yaml").write_text(f"name: {name}\n")
+    result = CliRunner().invoke(app, ["ls", "--results-dir", str(tmp_path)], env={"COLUMNS": "30"})
+    assert result.exit_code == 0, result.output
+    assert any(line.startswith(f"{name} ") for line in result.output.splitlines()), result.output

@@ -55,18 +55,25 @@ def test_export_writes_every_numeric_field_at_its_env_steps(tmp_path: Path) -> N
 
 def test_a_resumed_live_view_shows_the_resumed_attempt_only_past_its_start(tmp_path: Path) -> None:
     log_dir = tmp_path / "events"
-    first = tb.TensorBoardSink(log_dir)
+    first = tb.TensorBoardSink(log_dir, steps_per_iteration=100)
     first.begin(0)
     for i in range(6):
+        first.write(TOPIC_EPISODE, {"iteration": i, "env_steps": 100 * i + 30, "return": float(i)})
         first.write(TOPIC_ITERATION, {"iteration": i, "env_steps": 100 * (i + 1), "loss": float(i)})
     first.close()
-    second = tb.TensorBoardSink(log_dir)  # resumed from a checkpoint at iteration 3
+    second = tb.TensorBoardSink(log_dir, steps_per_iteration=100)  # resumed from a checkpoint at iteration 3
     second.begin(3)
     for i in range(3, 8):
+        # the resumed attempt's first episode ends at step 360: the interrupted attempt's episode at 330 of
+        # the same iteration is hidden too, since the purge starts at the iteration's first step (301)
+        second.write(TOPIC_EPISODE, {"iteration": i, "env_steps": 100 * i + 60, "return": 10.0 + i})
         second.write(TOPIC_ITERATION, {"iteration": i, "env_steps": 100 * (i + 1), "loss": 10.0 + i})
     second.close()
-    got = scalars(log_dir)["iteration/loss"]
-    assert got == [(100, 0.0), (200, 1.0), (300, 2.0), *[(100 * (i + 1), 10.0 + i) for i in range(3, 8)]]
+    got = scalars(log_dir)
+    kept = [(100, 0.0), (200, 1.0), (300, 2.0)]
+    assert got["iteration/loss"] == [*kept, *[(100 * (i + 1), 10.0 + i) for i in range(3, 8)]]
+    kept = [(30, 0.0), (130, 1.0), (230, 2.0)]
+    assert got["episode/return"] == [*kept, *[(100 * i + 60, 10.0 + i) for i in range(3, 8)]]
 
 
 def test_train_with_tensorboard_writes_events_beside_the_log(

@@ -54,4 +54,4 @@ def envs(
     if agent_obsk < 0:
         fail(f"--agent-obsk must be >= 0, got {agent_obsk}")
     infos = scenario_table(agent_obsk)
-    console.print(scenarios_table(infos, agent_obsk, console.width))
+    console.print(scenarios_table(infos, agent_obsk, console.width), soft_wrap=True)  # run over, never cut

@@ -33,4 +33,5 @@ def ls_command(
         rows.append(
             [listing.name, str(listing.cells), *(str(listing.counts[s]) for s in STATUS_ORDER), changed]
         )
-    console.print(fitted_table(header, rows, console.width, optional=["last change"], right=header[1:-1]))
+    table = fitted_table(header, rows, console.width, optional=["last change"], right=header[1:-1])
+    console.print(table, soft_wrap=True)  # soft_wrap: a table wider than the terminal runs over, never cut

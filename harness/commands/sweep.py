@@ -164,7 +164,8 @@ def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> Non
         )
     # algo, env and seed are also in the cell id, so a narrow terminal loses them first
     optional = ["algo", "env", "seed", *(["grid"] if grids else [])]
-    console.print(fitted_table(header, rows, console.width, optional=optional, right=["seed"]))
+    table = fitted_table(header, rows, console.width, optional=optional, right=["seed"])
+    console.print(table, soft_wrap=True)  # soft_wrap: a table wider than the terminal runs over, never cut
     will_run = sum(n for s, n in counts.items() if s in ("new", "pending", "interrupted"))
     will_run += counts.get("failed", 0) if rerun_failed else 0
     described = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))

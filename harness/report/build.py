@@ -8,6 +8,7 @@ default count as the default value).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import shutil
@@ -24,6 +25,7 @@ from harness.report import EXPORT_FORMATS, figures, stats, tables
 from harness.report.incentive import incentive_section
 from harness.report.load import (
     METRICS,
+    REFERENCE_SWEEP,
     Curve,
     ReportData,
     ReportDataError,
@@ -36,7 +38,7 @@ from harness.report.load import (
     step_grid,
 )
 from harness.report.marl_eval import FILE_NAME as MARL_EVAL_FILE
-from harness.report.marl_eval import write_marl_eval
+from harness.report.marl_eval import MarlEvalError, write_marl_eval
 from harness.report.normalize import (
     MODES,
     REFERENCE_FILE,
@@ -175,7 +177,13 @@ class _Builder:
         self.coverage: list[pd.DataFrame] = []
         self.metric = options.metric
         self.curves = return_curves(data, self.metric)
+        algorithms = {label_of(r.algorithm) for r in data.runs}
         for label, path in options.references:
+            if label_of(label) in algorithms:
+                raise ReportError(
+                    f"--reference {label!r}: the sweeps have an algorithm of that name; give the reference "
+                    f"a label of its own (e.g. 'HARL {label}')"
+                )
             try:
                 self.curves.update({c.run.key: c for c in reference_curves(label, path, self.metric)})
             except ReportDataError as exc:
@@ -192,10 +200,6 @@ class _Builder:
                 f"no return curves in sweeps {', '.join(self._sweeps())} (no run logged an episode return "
                 "yet)"
             )
-        # Every arm (algorithm plus the overrides that set its runs apart) is a line of the main figures;
-        # the runs without overrides are each algorithm's plain arm (the studies' HAPPO reference).
-        self.main = list(self.curves.values())
-        self.plain = [c for c in self.main if not c.run.variant_overrides]
         without = [r.key for r in data.runs if r.has_log and r.key not in self.curves]
         if without:
             why = "no evaluation yet" if self.metric == "eval" else "no finished episode yet"
@@ -205,6 +209,11 @@ class _Builder:
             )
         self.normalizer = self._normalizer()
         self.end_step = self._end_steps()
+        self._clip_references()
+        # Every arm (algorithm plus the overrides that set its runs apart) is a line of the main figures;
+        # the runs without overrides are each algorithm's plain arm (the studies' HAPPO reference).
+        self.main = list(self.curves.values())
+        self.plain = [c for c in self.main if not c.run.variant_overrides]
 
     # ------------------------------------------------------------ set-up
 
@@ -225,13 +234,31 @@ class _Builder:
             raise ReportError(str(exc)) from None
 
     def _end_steps(self) -> dict[str, float]:
-        """Per scenario, the step a finished run reaches: its budget, else the furthest any run got."""
+        """Per scenario, the step a finished run reaches: its budget, else the furthest any run got.
+
+        From the sweeps' own runs: a reference curve (--reference) that ran longer must not make every
+        run of the sweeps look unfinished; it is scored where they end."""
         ends: dict[str, float] = {}
-        for curve in self.curves.values():
+        own = [c for c in self.curves.values() if c.run.sweep != REFERENCE_SWEEP]
+        for curve in own or self.curves.values():
             s = curve.run.scenario
             end = float(curve.run.budget_steps) if curve.run.budget_steps else curve.logged_to
             ends[s] = max(ends.get(s, 0.0), end)
         return ends
+
+    def _clip_references(self) -> None:
+        """A reference curve that ran past the sweeps' end is compared where they end: cut it there."""
+        for key, curve in list(self.curves.items()):
+            end = self.end_step.get(curve.run.scenario)
+            if curve.run.sweep != REFERENCE_SWEEP or end is None or curve.logged_to <= end:
+                continue
+            inside = curve.steps <= end
+            if not inside.any():
+                del self.curves[key]
+                continue
+            self.curves[key] = dataclasses.replace(
+                curve, steps=curve.steps[inside], values=curve.values[inside], logged_to=end
+            )
 
     def _by_label(
         self, curves: list[Curve], label: Callable[[Curve], str]
@@ -390,12 +417,6 @@ class _Builder:
         )
 
     def final_scores(self) -> None:
-        if not self.main:
-            self.result.warnings.append(
-                "every run overrides some setting, so there is no main comparison (per-task curves, final "
-                "aggregates, probability of improvement, profiles); only the studies are shown"
-            )
-            return
         lines = self._by_label(self.main, lambda c: arm_label(c.run))
         tasks_all = _ordered_tasks({c.run.scenario for c in self.main})
         finals, early_all = {}, []
@@ -403,10 +424,21 @@ class _Builder:
             scores, early = self._final_matrix(by_task, tasks_all)
             finals[label] = scores
             early_all += early
-        # Aggregate over the tasks where every algorithm has at least one finished run.
-        tasks = [
-            t for j, t in enumerate(tasks_all) if all(np.isfinite(m[:, j]).any() for m in finals.values())
-        ]
+        # Aggregate over the tasks where every plain arm (an algorithm without overrides; every arm when
+        # there is none) has a finished run. An arm run on fewer tasks (a lambda or sigma study beside the
+        # main grid) is left out of the aggregates rather than shrinking the comparison to its tasks.
+        plain = {arm_label(c.run) for c in self.plain} & set(finals) or set(finals)
+        covered = {
+            k: {t for j, t in enumerate(tasks_all) if np.isfinite(m[:, j]).any()} for k, m in finals.items()
+        }
+        tasks = [t for t in tasks_all if all(t in covered[k] for k in plain)]
+        partial = sorted((k for k in finals if not set(tasks) <= covered[k]), key=figures.label_order)
+        if tasks and partial:
+            self.result.warnings.append(
+                f"left out of the final aggregates for lack of finished runs on every one of their tasks "
+                f"({', '.join(tasks)}): {', '.join(partial)}"
+            )
+            finals = {k: v for k, v in finals.items() if k not in partial}
         dropped = [t for t in tasks_all if t not in tasks]
         if early_all:
             self.result.warnings.append(
@@ -422,7 +454,7 @@ class _Builder:
         index = [tasks_all.index(t) for t in tasks]
         finals = {k: v[:, index] for k, v in finals.items()}
         scope = f"{len(tasks)} tasks ({', '.join(tasks)})" + (
-            f"; left out for lack of finished runs of some algorithm: {', '.join(dropped)}" if dropped else ""
+            f"; left out for lack of finished runs of some plain arm: {', '.join(dropped)}" if dropped else ""
         )
         how = (
             f"Final score of a run: {FINAL[self.metric]}, as "
@@ -884,7 +916,14 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
                 + "; ".join(f"{r.key} {r.overrides_json}" for r in unused)
             )
         if options.export == "marl-eval":
-            write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), arm_label)
+
+            def final(curve: Curve) -> float:
+                return final_score(curve, builder.end_step[curve.run.scenario], FINAL_WINDOW)
+
+            try:
+                write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), arm_label, final)
+            except MarlEvalError as exc:
+                raise ReportError(str(exc)) from None
         elif options.export:
             export = work / f"tidy.{options.export}"
             if options.export == "csv":

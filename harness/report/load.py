@@ -489,6 +489,7 @@ def final_score(curve: Curve, end_step: float, window: float, tolerance: float =
 # ---------------------------------------------------------------- reference curves
 
 REFERENCE_COLUMNS = ("scenario", "seed", "env_steps", "train_return", "eval_return")
+REFERENCE_SWEEP = "reference"  # the sweep name reference curves' runs carry
 
 
 def reference_curves(label: str, path: Path, metric: str = "eval") -> list[Curve]:
@@ -517,13 +518,15 @@ def reference_curves(label: str, path: Path, metric: str = "eval") -> list[Curve
     curves = []
     for (scenario, seed), rows in frame.assign(seed=seeds).groupby(["scenario", "seed"], sort=True):
         steps, values = steps_all[rows.index].to_numpy(), values_all[rows.index].to_numpy()
+        if not np.isfinite(steps).all():
+            raise ReportDataError(f"{path}: {scenario} seed {seed} has a row without env_steps")
         logged_to = float(steps.max())
         keep = np.isfinite(values)
         if not keep.any():
             continue
         order = np.argsort(steps[keep], kind="stable")
         run = RunRecord(
-            sweep="reference",
+            sweep=REFERENCE_SWEEP,
             cell=f"{label}_{scenario}_s{seed}",
             cell_dir=path,
             algorithm=label,

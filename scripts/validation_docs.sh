@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# docs/validation: madpo's HAPPO (sweeps/validation.yaml) beside HARL's own HAPPO (scripts/harl_reference.sh)
+# on the same machine. Run both first; this rebuilds the report with HARL's curves drawn in and copies its
+# figure and tables (PNG, MD, numeric CSV) into docs/validation/.
+#
+#   madpo sweep sweeps/validation.yaml && scripts/harl_reference.sh && scripts/validation_docs.sh
+set -euo pipefail
+REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$REPO"
+MADPO=${MADPO:-.venv/bin/madpo}
+OUT=docs/validation
+REFERENCE=$OUT/harl_reference.csv
+[[ -f $REFERENCE ]] || { echo "validation_docs: $REFERENCE is missing; run scripts/harl_reference.sh" >&2; exit 1; }
+"$MADPO" report validation --name validation --reference "HARL HAPPO=$REFERENCE" "$@"
+for f in fig2_task_curves.png table_final_returns.md table_final_returns.csv table_aggregates.md \
+         table_aggregates.csv table5_throughput.md table5_throughput.csv; do
+  [[ -f reports/validation/$f ]] && cp "reports/validation/$f" "$OUT/$f"
+done
+echo "validation_docs: copied the report's figure and tables into $OUT/"
