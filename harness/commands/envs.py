@@ -38,12 +38,15 @@ def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int, width: int = 80)
         )
     table = fitted_table(header, rows, width, optional=["suite", "state"], right=header[1:6])
     table.title = "Scenarios"
-    table.caption = (
+    return table
+
+
+def scenarios_caption(agent_obsk: int) -> str:
+    return (
         f"Dims per agent (a range where agents differ): act, obs (global observation), local (local "
         f"observation at agent_obsk={agent_obsk}); state: the critic's input. MuJoCo-ShadowHand* are "
         "MuJoCo ports of Bi-DexHands; the ShadowHand* originals need Isaac Gym, which PyPI does not have."
     )
-    return table
 
 
 @app.command()
@@ -55,3 +58,4 @@ def envs(
         fail(f"--agent-obsk must be >= 0, got {agent_obsk}")
     infos = scenario_table(agent_obsk)
     console.print(scenarios_table(infos, agent_obsk, console.width), soft_wrap=True)  # run over, never cut
+    console.print(scenarios_caption(agent_obsk), markup=False, highlight=False)  # wrapped to the terminal
