@@ -449,3 +449,21 @@ def test_an_arm_on_fewer_tasks_is_left_out_of_the_aggregates_instead_of_shrinkin
     # it is still a line of the per-task figure and a column of the per-task table
     assert "MADPO σ=30" in result.contents["fig2_task_curves"]["legend"]
     assert "MADPO σ=30" in pd.read_csv(result.directory / "table_final_returns.csv").columns
+
+
+def test_sweeps_that_differ_only_in_budget_are_kept_apart(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    for seed in (1, 2):
+        # as two sweeps that override budget.total_steps (4e4 and 8e4 steps)
+        write_run(
+            results / "short", "happo", "HalfCheetah-6x1", seed, 10, overrides={"budget.total_steps": 40000}
+        )
+        write_run(
+            results / "long", "happo", "HalfCheetah-6x1", seed, 20, overrides={"budget.total_steps": 80000}
+        )
+    result = build_report(ReportOptions([], reps=20, results_dir=results, reports_dir=tmp_path / "r"))
+    assert result.contents["fig2_task_curves"]["legend"] == ["HAPPO (4e4 steps)", "HAPPO (8e4 steps)"]
+    finals = pd.read_csv(result.directory / "table_final_returns.csv")
+    # each is finished at its own budget: none is left out as stopped early
+    assert finals["HAPPO (4e4 steps)_n"].item() == 2 and finals["HAPPO (8e4 steps)_n"].item() == 2
+    assert not any("did not reach" in w for w in result.warnings)

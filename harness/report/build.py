@@ -157,6 +157,12 @@ def arm_label(run: RunRecord) -> str:
     return f"{label_of(run.algorithm)} {extra}" if extra else label_of(run.algorithm)
 
 
+def _steps_label(steps: int) -> str:
+    """5e5, 1e6, 2.5e5: the paper's way of writing a budget."""
+    exponent = len(str(int(steps))) - 1
+    return f"{steps / 10**exponent:g}e{exponent}"
+
+
 def _fmt_value(value: object) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value)
 
@@ -209,6 +215,12 @@ class _Builder:
             )
         self.normalizer = self._normalizer()
         self.end_step = self._end_steps()
+        budgets: dict[str, set[int]] = {}
+        for r in data.runs:
+            if r.budget_steps:
+                budgets.setdefault(r.scenario, set()).add(r.budget_steps)
+        # runs of one scenario with different budgets (sweeps at 5e5 and 1e6, say) are arms of their own
+        self.mixed_budgets = any(len(b) > 1 for b in budgets.values())
         self._clip_references()
         # Every arm (algorithm plus the overrides that set its runs apart) is a line of the main figures;
         # the runs without overrides are each algorithm's plain arm (the studies' HAPPO reference).
@@ -245,6 +257,23 @@ class _Builder:
             end = float(curve.run.budget_steps) if curve.run.budget_steps else curve.logged_to
             ends[s] = max(ends.get(s, 0.0), end)
         return ends
+
+    def arm(self, run: RunRecord) -> str:
+        """The run's arm label; with its budget when the report holds runs of different budgets, so the
+        budgets are kept apart ('HAPPO (5e5 steps)') instead of one looking unfinished beside the other."""
+        label = arm_label(run)
+        if self.mixed_budgets and run.budget_steps and run.sweep != REFERENCE_SWEEP:
+            label += f" ({_steps_label(run.budget_steps)} steps)"
+        return label
+
+    def _end_of(self, curve: Curve) -> float:
+        """Where a run is finished: its own budget, else (a reference; a log without one) its scenario's."""
+        own = curve.run.budget_steps if curve.run.sweep != REFERENCE_SWEEP else None
+        return float(own) if own else self.end_step[curve.run.scenario]
+
+    def final(self, curve: Curve) -> float:
+        """A run's final score (NaN when it stopped early), at its own budget's end."""
+        return final_score(curve, self._end_of(curve), FINAL_WINDOW)
 
     def _clip_references(self) -> None:
         """A reference curve that ran past the sweeps' end is compared where they end: cut it there."""
@@ -289,11 +318,11 @@ class _Builder:
         early = []
         for j, task in enumerate(tasks):
             for i, curve in enumerate(by_task.get(task, [])):
-                score = final_score(curve, self.end_step[task], FINAL_WINDOW)
+                score = self.final(curve)
                 self.used.add(curve.run.key)
                 if np.isnan(score):
                     early.append(
-                        f"{curve.run.key} stopped at step {curve.logged_to:.0f} of {self.end_step[task]:.0f}"
+                        f"{curve.run.key} stopped at step {curve.logged_to:.0f} of {self._end_of(curve):.0f}"
                     )
                 out[i, j] = self.normalizer(task, np.array([score]))[0]
         return out, early
@@ -353,7 +382,7 @@ class _Builder:
         )
 
     def per_task_curves(self) -> None:
-        lines = self._by_label(self.main, lambda c: arm_label(c.run))
+        lines = self._by_label(self.main, lambda c: self.arm(c.run))
         tasks = _ordered_tasks({c.run.scenario for c in self.main})
         panels = [
             p
@@ -376,7 +405,7 @@ class _Builder:
         )
 
     def iqm_curves(self) -> None:
-        lines = self._by_label(self.main, lambda c: arm_label(c.run))
+        lines = self._by_label(self.main, lambda c: self.arm(c.run))
         present = {c.run.scenario for c in self.main}
         groups = [
             (
@@ -417,7 +446,7 @@ class _Builder:
         )
 
     def final_scores(self) -> None:
-        lines = self._by_label(self.main, lambda c: arm_label(c.run))
+        lines = self._by_label(self.main, lambda c: self.arm(c.run))
         tasks_all = _ordered_tasks({c.run.scenario for c in self.main})
         finals, early_all = {}, []
         for label, by_task in lines.items():
@@ -427,7 +456,7 @@ class _Builder:
         # Aggregate over the tasks where every plain arm (an algorithm without overrides; every arm when
         # there is none) has a finished run. An arm run on fewer tasks (a lambda or sigma study beside the
         # main grid) is left out of the aggregates rather than shrinking the comparison to its tasks.
-        plain = {arm_label(c.run) for c in self.plain} & set(finals) or set(finals)
+        plain = {self.arm(c.run) for c in self.plain} & set(finals) or set(finals)
         covered = {
             k: {t for j, t in enumerate(tasks_all) if np.isfinite(m[:, j]).any()} for k, m in finals.items()
         }
@@ -473,7 +502,7 @@ class _Builder:
             row = {"task": task}
             for label in sorted(lines, key=figures.label_order):
                 curves = lines[label].get(task, [])
-                scores = np.array([final_score(c, self.end_step[task], FINAL_WINDOW) for c in curves])
+                scores = np.array([self.final(c) for c in curves])
                 done = scores[np.isfinite(scores)]
                 if done.size == 0:
                     row[label] = "n/a" if not curves else f"n/a (0/{len(curves)} finished)"
@@ -548,7 +577,7 @@ class _Builder:
     def _improvement_pairs(self, arms: list[str]) -> list[tuple[str, str]]:
         """(A, X) for every arm A that --main names and every arm X that --baselines names (default: every
         arm that is not an A). A name matches an arm by its label ("MADPO σ=30") or its algorithm (madpo)."""
-        algorithm = {arm_label(c.run): c.run.algorithm.lower() for c in self.main}
+        algorithm = {self.arm(c.run): c.run.algorithm.lower() for c in self.main}
 
         def named(names: list[str], flag: str) -> list[str]:
             wanted = {n.lower() for n in names}
@@ -697,7 +726,7 @@ class _Builder:
         tidy = self.data.tidy
         sps = tidy[tidy["metric"] == metrics.STEPS_PER_S]
         # Every run counts, per arm, whether or not an episode has ended yet.
-        arm_of = {r.key: arm_label(r) for r in self.data.runs}
+        arm_of = {r.key: self.arm(r) for r in self.data.runs}
         sps = sps.assign(arm=(sps["sweep"].astype(str) + "/" + sps["cell"].astype(str)).map(arm_of))
         if sps.empty:
             return
@@ -792,11 +821,7 @@ class _Builder:
             ).append(r)
         for (label, scenario, overrides), members in sorted(cells.items()):
             with_curve = [self.curves[r.key] for r in members if r.key in self.curves]
-            finished = [
-                c
-                for c in with_curve
-                if np.isfinite(final_score(c, self.end_step.get(scenario, c.logged_to), FINAL_WINDOW))
-            ]
+            finished = [c for c in with_curve if np.isfinite(self.final(c))]
             rows.append(
                 {
                     "algorithm": label,
@@ -916,12 +941,9 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
                 + "; ".join(f"{r.key} {r.overrides_json}" for r in unused)
             )
         if options.export == "marl-eval":
-
-            def final(curve: Curve) -> float:
-                return final_score(curve, builder.end_step[curve.run.scenario], FINAL_WINDOW)
-
+            final = builder.final
             try:
-                write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), arm_label, final)
+                write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), builder.arm, final)
             except MarlEvalError as exc:
                 raise ReportError(str(exc)) from None
         elif options.export:

@@ -91,8 +91,13 @@ class RunRecord:
 
     @property
     def variant_overrides(self) -> dict[str, Any]:
-        """Overrides that set this run apart: not the cell's identity, nor settings every run shares."""
-        return {k: v for k, v in self.overrides.items() if k not in IDENTITY_KEYS and k not in self.shared}
+        """Overrides that set this run apart: not the cell's identity, nor settings every run shares, nor
+        its budget (budget.*: the report keeps budgets apart by the steps they end at)."""
+        return {
+            k: v
+            for k, v in self.overrides.items()
+            if k not in IDENTITY_KEYS and not k.startswith("budget.") and k not in self.shared
+        }
 
 
 @dataclass
