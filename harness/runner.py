@@ -118,11 +118,8 @@ def _default_train_fn() -> TrainFn:
 
 def _default_sink_factory() -> SinkFactory:
     from harness.runlog import McapSink
-    from harness.tensorboard import with_tensorboard
 
-    return lambda path, flush_seconds: with_tensorboard(
-        McapSink(path, flush_seconds=flush_seconds), path.parent
-    )
+    return lambda path, flush_seconds: McapSink(path, flush_seconds=flush_seconds)
 
 
 def _jsonable(summary: Any) -> Any:

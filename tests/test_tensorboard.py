@@ -92,3 +92,41 @@ def test_train_with_tensorboard_writes_events_beside_the_log(
     assert [value for _, value in got["iteration/loss/policy"]] == pytest.approx(
         [r["loss/policy"] for r in iterations], rel=1e-6
     )
+
+
+def test_a_sweep_cell_with_live_tensorboard_writes_each_event_once_and_export_leaves_running_cells(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from test_runner import logged_iterations, setup_sweep
+    from test_runner_fakes import fake_train
+
+    from harness import runner, runstate
+
+    class WithLoss:  # the fake trainer's records plus a scalar for TensorBoard to show
+        def __init__(self, sink: object) -> None:
+            self.sink = sink
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self.sink, name)
+
+        def write(self, topic: str, record: dict) -> None:
+            self.sink.write(topic, {**record, "loss": 0.5 * record["iteration"]})
+
+    def train(cfg, run_dir, sink, on_progress=None):  # noqa: ANN001, ANN202 -- runner's TrainFn
+        return fake_train(cfg, run_dir, WithLoss(sink), on_progress)
+
+    monkeypatch.setenv(tb.ENV_SWITCH, "1")
+    _, plans = setup_sweep(tmp_path)
+    cell_dir = plans[0].cell_dir
+    assert runner.run_cell(cell_dir, train) == "done"
+    iterations = logged_iterations(cell_dir)
+    got = scalars(cell_dir / tb.EVENTS_DIR)["iteration/loss"]
+    assert [value for _, value in got] == [0.5 * i for i in iterations]  # each once: one writer, not two
+    assert len(list((cell_dir / tb.EVENTS_DIR).iterdir())) == 1
+
+    running = plans[1].cell_dir
+    write_log(running / "run.mcap", range(3))
+    with runstate.holding_lock(running):
+        result = CliRunner().invoke(app, ["export", "tensorboard", str(running)])
+    assert result.exit_code == 0, result.output
+    assert "still running" in result.output and not (running / tb.EVENTS_DIR).exists()

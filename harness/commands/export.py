@@ -30,6 +30,9 @@ def export_tensorboard(
         fail(f"{path}: no {runstate.LOG_FILE} under it")
     skipped = []
     for log in logs:
+        if runstate.is_locked(log.parent):  # its events would be replaced under a live writer
+            skipped.append(f"{log.parent}: still running (watch it live with --tensorboard)")
+            continue
         try:
             export_log(log)
         except RunLogError as exc:

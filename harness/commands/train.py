@@ -71,7 +71,9 @@ def train(
         if tensorboard:
             os.environ[tb.ENV_SWITCH] = "1"
         sink = tb.with_tensorboard(
-            McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds), run_dir
+            McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds),
+            run_dir,
+            int(cfg.train.n_envs) * int(cfg.train.rollout_steps),
         )
     except OSError as exc:
         fail_unwritable(exc, run_dir, "--run-dir")
