@@ -162,7 +162,10 @@ def test_studies_come_from_the_data(tmp_path: Path) -> None:
     assert {"fig5_incentive_final", "fig5_incentive_curves", "fig9_order_final", "fig9_order_curves"} <= set(
         alone.contents
     )
-    assert not any("in no figure" in w for w in alone.warnings)
+    # every run is drawn: the per-task panels count all 16 (2 tasks x 2 seeds x 4 arms)
+    coverage = pd.read_csv(alone.directory / "coverage_curves.csv")
+    per_task = coverage[coverage["figure"] == "fig2_task_curves"]
+    assert per_task.groupby(["panel", "line"])["runs"].max().sum() == 16
     # --main and --baselines pick the pairs: by label or by algorithm
     picked = build_report(
         ReportOptions(

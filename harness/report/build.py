@@ -194,7 +194,6 @@ class _Builder:
                 self.curves.update({c.run.key: c for c in reference_curves(label, path, self.metric)})
             except ReportDataError as exc:
                 raise ReportError(str(exc)) from None
-        self.used: set[str] = set()
         if not self.curves and self.metric == "eval":
             raise ReportError(
                 f"no evaluation returns in sweeps {', '.join(self._sweeps())} (runs logged before "
@@ -319,7 +318,6 @@ class _Builder:
         for j, task in enumerate(tasks):
             for i, curve in enumerate(by_task.get(task, [])):
                 score = self.final(curve)
-                self.used.add(curve.run.key)
                 if np.isnan(score):
                     early.append(
                         f"{curve.run.key} stopped at step {curve.logged_to:.0f} of {self._end_of(curve):.0f}"
@@ -354,7 +352,6 @@ class _Builder:
                     {"figure": figure, "panel": title, "line": label, "step": grid, "runs": reaching}
                 )
             )
-            self.used.update(c.run.key for t in present for c in by_task[t])
         if len(set(counts.values())) == 1:
             total, last = next(iter(counts.values()))
             note = f"{total} runs per line, {last} at the last step"
@@ -934,16 +931,9 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
         builder.wall_time()
         builder.coverage_tables()
         result = builder.result
-        unused = [r for r in data.runs if r.key in builder.curves and r.key not in builder.used]
-        if unused:
-            result.warnings.append(
-                f"{len(unused)} runs are in no figure (their overrides match no study): "
-                + "; ".join(f"{r.key} {r.overrides_json}" for r in unused)
-            )
         if options.export == "marl-eval":
-            final = builder.final
             try:
-                write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), builder.arm, final)
+                write_marl_eval(work / MARL_EVAL_FILE, builder.curves.values(), builder.arm, builder.final)
             except MarlEvalError as exc:
                 raise ReportError(str(exc)) from None
         elif options.export:

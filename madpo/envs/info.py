@@ -78,10 +78,14 @@ def scenario_table(agent_obsk: int = DEFAULT_AGENT_OBSK) -> list[ScenarioInfo]:
 
 
 def _from_json(row: dict) -> ScenarioInfo:
-    tuples = {k: tuple(v) for k, v in row.items() if k == "act_dims" and v is not None}
-    obs = row.get("obs_dims")
+    """A DIMS_FILE row back into the ScenarioInfo it was written from (JSON has lists, not tuples)."""
+    act, obs = row["act_dims"], row["obs_dims"]
     return ScenarioInfo(
-        **{**row, **tuples, "obs_dims": None if obs is None else {m: tuple(d) for m, d in obs.items()}}
+        **{
+            **row,
+            "act_dims": None if act is None else tuple(act),
+            "obs_dims": None if obs is None else {mode: tuple(dims) for mode, dims in obs.items()},
+        }
     )
 
 
