@@ -57,6 +57,11 @@ def fmt_ci(point: float, low: float, high: float, digits: int = 3) -> str:
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
+def _part(value: object, name: str) -> float:
+    """One number of a CI cell; NaN for any other cell."""
+    return float(getattr(value, name)) if isinstance(value, CI) else np.nan
+
+
 def numeric(frame: pd.DataFrame) -> pd.DataFrame:
     """The frame with every CI column spread over value, ci_low, ci_high (and n) columns of numbers; a
     column's other cells ('n/a', 'n/a (0/3 finished)') become NaN there."""
@@ -67,14 +72,9 @@ def numeric(frame: pd.DataFrame) -> pd.DataFrame:
         if not cis:
             out[column] = values
             continue
-
-        def part(v: object, name: str) -> float:
-            got = getattr(v, name) if isinstance(v, CI) else None
-            return float(got) if got is not None else np.nan
-
-        out[column] = [part(v, "value") for v in values]
-        out[f"{column}_ci_low"] = [part(v, "low") for v in values]
-        out[f"{column}_ci_high"] = [part(v, "high") for v in values]
+        out[column] = [_part(v, "value") for v in values]
+        out[f"{column}_ci_low"] = [_part(v, "low") for v in values]
+        out[f"{column}_ci_high"] = [_part(v, "high") for v in values]
         if any(ci.n is not None for ci in cis):
             out[f"{column}_n"] = pd.array([v.n if isinstance(v, CI) else None for v in values], dtype="Int64")
     return pd.DataFrame(out)
