@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from madpo.algos.base import Batch
+from madpo.data import Batch
 
 
 def compute_gae(

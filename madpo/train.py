@@ -24,10 +24,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from madpo import checkpoint, envs
 from madpo import metrics as M
-from madpo.algos import Algorithm, EnvSpec, UnknownAlgorithm, make_algorithm
+from madpo.algos import Algorithm, UnknownAlgorithm, make_algorithm
 from madpo.algos.base import Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
+from madpo.data import EnvSpec
 from madpo.evaluate import Evaluator, is_due, save_policies
 from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
 from madpo.observations import Observations

@@ -98,13 +98,13 @@ def test_correction_on_three_agents_equals_the_hand_computed_value(monkeypatch: 
     batch, deltas = trajectory_batch(algo)
     steps, n_envs = batch.dones.shape
     seen: list[tuple[int, torch.Tensor, torch.Tensor, float]] = []
-    original = algo.ppo_actor_update
+    original = algo.update_actor
 
-    def spy(agent, obs, actions, old_log_probs, weights, ratio_scale=None, clip=None):
+    def spy(agent, obs, actions, old_log_probs, weights, ratio_scale=None, clip=None, extra=None):
         seen.append((agent, weights.clone(), ratio_scale.clone(), clip))
-        return original(agent, obs, actions, old_log_probs, weights, ratio_scale, clip)
+        return original(agent, obs, actions, old_log_probs, weights, ratio_scale, clip, extra)
 
-    monkeypatch.setattr(algo, "ppo_actor_update", spy)
+    monkeypatch.setattr(algo, "update_actor", spy)
     # the agents' ratios after their own updates, recorded as each one finishes
     ratios: dict[int, torch.Tensor] = {}
     update_critic = algo.update_critic

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from madpo.algos import make_algorithm
-from madpo.algos.base import Batch, EnvSpec
 from madpo.config import compose_config
+from madpo.data import Batch, EnvSpec
 
 SPEC = EnvSpec(
     n_agents=3, obs_dim=4, act_dim=2, state_dim=5, default_order=[0, 1, 2], specialization_order=[2, 0, 1]
@@ -43,18 +43,18 @@ def test_factor_is_the_product_of_the_preceding_agents_ratios(monkeypatch: pytes
     batch = random_batch()
     adv = algo.normalized_advantages(batch)
     seen: list[tuple[int, torch.Tensor, torch.Tensor]] = []
-    original = algo.ppo_actor_update
+    original = algo.update_actor
 
-    def spy(agent, obs, actions, old_log_probs, weights):
+    def spy(agent, obs, actions, old_log_probs, weights, *rest):
         expected = torch.ones_like(adv)
         with torch.no_grad():
             for earlier, _, _ in seen:  # agents already updated this iteration, with their new parameters
                 new = algo.actors[earlier].log_prob(batch.obs[earlier], batch.actions[earlier])
                 expected = expected * torch.exp(new - batch.old_log_probs[earlier])
         seen.append((agent, weights.clone(), expected))
-        return original(agent, obs, actions, old_log_probs, weights)
+        return original(agent, obs, actions, old_log_probs, weights, *rest)
 
-    monkeypatch.setattr(algo, "ppo_actor_update", spy)
+    monkeypatch.setattr(algo, "update_actor", spy)
     algo.update(batch)
     assert sorted(a for a, _, _ in seen) == [0, 1, 2]
     assert torch.equal(seen[0][1], adv)  # the first agent: factor 1

@@ -66,7 +66,7 @@ def test_step_respects_the_kl_threshold_and_improves_the_surrogate(delta: float)
     with torch.no_grad():
         old_mean, old_log_std = actor(obs), actor.log_std.clone()
     before = surrogate(actor, obs, actions, old_log_probs, weights)
-    stats = algo.ppo_actor_update(0, obs, actions, old_log_probs, weights)
+    stats = algo.update_actor(0, obs, actions, old_log_probs, weights)
     with torch.no_grad():
         kl = float(gaussian_kl(old_mean, old_log_std, actor(obs), actor.log_std).mean())
     assert stats[TRUST_ACCEPTED] == 1.0
@@ -81,7 +81,7 @@ def test_no_improving_step_keeps_the_old_parameters() -> None:
     actor = algo.actors[1]
     obs, actions, old_log_probs, _ = on_policy_agent_batch(algo, agent=1)
     before = [p.clone() for p in actor.parameters()]
-    stats = algo.ppo_actor_update(1, obs, actions, old_log_probs, torch.zeros(obs.shape[0]))
+    stats = algo.update_actor(1, obs, actions, old_log_probs, torch.zeros(obs.shape[0]))
     assert stats[TRUST_ACCEPTED] == 0.0 and stats[TRUST_KL] == 0.0
     assert all(torch.equal(p, q) for p, q in zip(before, actor.parameters(), strict=True))
 
@@ -91,7 +91,7 @@ def test_nan_advantage_is_reported_with_the_agent() -> None:
     obs, actions, old_log_probs, weights = on_policy_agent_batch(algo, agent=2)
     weights[5] = float("nan")
     with pytest.raises(NonFiniteLoss, match="loss/policy of agent 2 is nan"):
-        algo.ppo_actor_update(2, obs, actions, old_log_probs, weights)
+        algo.update_actor(2, obs, actions, old_log_probs, weights)
 
 
 def test_every_agent_steps_in_the_sequential_update_and_the_critic_learns() -> None:

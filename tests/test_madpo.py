@@ -31,14 +31,20 @@ def make(*overrides: str):
 def record_terms(algo, monkeypatch: pytest.MonkeyPatch) -> list[tuple[int, str]]:
     """Which (agent, term) pairs the CS estimator is called for (one entry per estimated term)."""
     calls: list[tuple[int, str]] = []
-    original = divergence.conditional_cs_divergences
+    agents: list[int] = []  # the agent whose term was built last: the one being updated
+    original, build = divergence.conditional_cs_divergences, algo.extra_term
+
+    def extra_term(context, batch, agent, preceding):
+        agents.append(agent)
+        return build(context, batch, agent, preceding)
 
     def spy(states_p, actions_p, fixed_sides, sigma):
         for states_q, _, _ in fixed_sides:
             term = "intra" if algo.previous is not None and states_q is algo.previous.state else "inter"
-            calls.append((algo.agent, term))
+            calls.append((agents[-1], term))
         return original(states_p, actions_p, fixed_sides, sigma)
 
+    monkeypatch.setattr(algo, "extra_term", extra_term)
     monkeypatch.setattr(divergence, "conditional_cs_divergences", spy)
     return calls
 
@@ -63,9 +69,9 @@ def test_preceding_agent_is_the_one_updated_just_before_in_this_iterations_order
 ) -> None:
     algo = make()
     orders, pairs = [], []
-    real_order, real_begin = algo.agent_order, algo.begin_agent
+    real_order, real_build = algo.agent_order, algo.extra_term
     monkeypatch.setattr(algo, "agent_order", lambda: orders.append(real_order()) or orders[-1])
-    monkeypatch.setattr(algo, "begin_agent", lambda a, p, b: pairs.append((a, p)) or real_begin(a, p, b))
+    monkeypatch.setattr(algo, "extra_term", lambda c, b, a, p: pairs.append((a, p)) or real_build(c, b, a, p))
     for seed in range(4):
         algo.update(random_batch(seed=seed))
     expected = [(o[k], o[k - 1] if k else None) for o in orders for k in range(3)]
@@ -92,12 +98,11 @@ def test_the_divergence_gradient_reaches_the_current_policy() -> None:
     algo = make("algo.sigma=1.0", "algo.order=default")
     batch = random_batch(seed=6)
     algo.update(batch)  # now there are previous samples
-    algo.begin_update(batch)
-    algo.begin_agent(1, 0, batch)
+    incentive = algo.extra_term(algo.begin_iteration(batch), batch, 1, 0)
     actor = algo.actors[1]
     for a in algo.actors:
         a.zero_grad(set_to_none=True)
-    term = algo.incentive(1)
+    term = incentive(None)
     term.backward()
     assert term.item() != 0.0
     assert actor.std_param.grad.abs().sum() > 0
@@ -146,20 +151,21 @@ def test_released_preset_uses_index_order_and_an_independent_actor_one_step_earl
     assert type(algo).__name__ == "ReleasedMADPO"
     monkeypatch.setattr(algo, "agent_order", lambda: [2, 0, 1])
     inter_with: list[tuple[int, bool]] = []
-    original = algo.begin_agent
+    build = algo.extra_term
 
-    def spy(agent, preceding, batch):
-        original(agent, preceding, batch)
-        inter_with.append((agent, algo.preceding_log_probs is not None))
+    def spy(context, batch, agent, preceding):
+        term = build(context, batch, agent, preceding)
+        inter_with.append((agent, term.preceding_log_probs is not None))
+        return term
 
-    monkeypatch.setattr(algo, "begin_agent", spy)
+    monkeypatch.setattr(algo, "extra_term", spy)
     # HARL's old_actor is built with its own random weights: the very first step compares the actor with
     # an unrelated policy, and the step after with the actor itself one step earlier (much closer)
     assert not torch.equal(algo.step_earlier[0].mean_net[1].weight, algo.actors[0].mean_net[1].weight)
-    algo.begin_update(random_batch(seed=1))
-    algo.begin_agent(0, None, random_batch(seed=1))
-    unrelated = algo.incentive(0).item()
-    one_step = algo.incentive(0).item()
+    batch = random_batch(seed=1)
+    term = build(algo.begin_iteration(batch), batch, 0, None)
+    unrelated = term(None).item()
+    one_step = term(None).item()
     assert unrelated > 100 * abs(one_step) and unrelated > 1.0
     stats = algo.update(random_batch(seed=2))
     assert inter_with[-3:] == [(2, True), (0, False), (1, True)]  # preceding = index i-1, not update order
@@ -205,8 +211,9 @@ def test_madpo_options_are_validated(override: str, message: str) -> None:
 def test_incentive_from_the_reused_batch_forward_equals_its_own_forward(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """MADPO takes the incentive's action means from PPO's forward on the batch (a forward hook); the update
-    must be what a separate forward on the subset gives, up to float rounding of the gradient."""
+    """MADPO takes the incentive's action means from PPO's forward on the batch (handed over by the actor
+    update); the update must be what a separate forward on the subset gives, up to float rounding of the
+    gradient."""
     from madpo.algos.madpo import MADPO
 
     # sigma 1: a well-conditioned estimate (at 1e3 it is ~1e-8, all rounding noise)

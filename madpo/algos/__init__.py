@@ -7,7 +7,8 @@ import pkgutil
 
 from omegaconf import DictConfig
 
-from madpo.algos.base import REGISTRY, Algorithm, EnvSpec
+from madpo.algos.base import REGISTRY, Algorithm
+from madpo.data import EnvSpec
 
 for _module in pkgutil.iter_modules(__path__):
     if _module.name != "base":

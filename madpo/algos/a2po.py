@@ -54,8 +54,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from madpo import metrics as M
-from madpo.algos.base import Algorithm, Batch, Stats, register
+from madpo.algos.base import register
+from madpo.algos.sequential import AgentObjective, Preceding, Sequential
+from madpo.data import Batch
 
 
 def adaptive_clip(clip: float, position: int, n_agents: int, weight: float) -> float:
@@ -106,7 +107,7 @@ def semi_greedy_order(scores: np.ndarray, rng: np.random.Generator) -> list[int]
 
 
 @register
-class A2PO(Algorithm):
+class A2PO(Sequential):
     name = "a2po"
 
     def update_order(self, batch: Batch) -> list[int]:
@@ -116,32 +117,21 @@ class A2PO(Algorithm):
         scores = order_scores(advantages.expand(self.spec.n_agents, -1), batch.value_preds)
         return semi_greedy_order(scores.numpy(), self.rng)
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def agent_objective(
+        self, batch: Batch, advantages: Tensor, position: int, agent: int, preceding: Preceding
+    ) -> AgentObjective:
         algo, train = self.cfg.algo, self.train_cfg
         if batch.dones is None:
             raise ValueError("A2PO needs batch.dones to correct advantages along trajectories")
-        steps, n_envs = batch.dones.shape
-        n_agents = self.spec.n_agents
-        log_trace_clip = math.log(algo.trace_clip)
-        pre_clip = algo.preceding_clip_ratio * train.clip
-        log_low, log_high = math.log(1.0 - pre_clip), math.log(1.0 + pre_clip)
-        preceding_log_ratio = torch.zeros_like(batch.advantages)  # log prod_{m<k} pibar^{e_m} / pi_old^{e_m}
-        stats = Stats()
-        for position, agent in enumerate(self.update_order(batch)):
-            advantages = batch.advantages
-            if position > 0:
-                trace = torch.exp(preceding_log_ratio.clamp(max=log_trace_clip)).reshape(steps, n_envs)
-                advantages = preopc_advantages(
-                    advantages.reshape(steps, n_envs), batch.dones, trace, train.gamma, train.gae_lambda
-                ).reshape(-1)
-            advantages = self.normalized_advantages(batch._replace(advantages=advantages))
-            preceding = torch.exp(preceding_log_ratio.clamp(log_low, log_high))
-            obs, actions, old_log_probs = batch.obs[agent], batch.actions[agent], batch.old_log_probs[agent]
-            clip = adaptive_clip(train.clip, position + 1, n_agents, algo.adaptive_clip_weight)
-            stats.add(self.ppo_actor_update(agent, obs, actions, old_log_probs, advantages, preceding, clip))
-            if position == n_agents - 1:
-                stats.add({M.FACTOR_MEAN: preceding.mean().item()})
-            with torch.no_grad():
-                preceding_log_ratio += self.actors[agent].log_prob(obs, actions) - old_log_probs
-        stats.add(self.update_critic(batch))
-        return stats.means()
+        if position > 0:  # item 1: the predecessors' truncated joint ratio cuts the GAE trace (PreOPC)
+            steps, n_envs = batch.dones.shape
+            trace = torch.exp(preceding.log_ratio.clamp(max=math.log(algo.trace_clip))).reshape(steps, n_envs)
+            corrected = preopc_advantages(
+                batch.advantages.reshape(steps, n_envs), batch.dones, trace, train.gamma, train.gae_lambda
+            ).reshape(-1)
+            advantages = self.normalized_advantages(batch._replace(advantages=corrected))
+        pre_clip = algo.preceding_clip_ratio * train.clip  # item 2: their clipped ratio scales the agent's
+        scale = torch.exp(preceding.log_ratio.clamp(math.log(1.0 - pre_clip), math.log(1.0 + pre_clip)))
+        # item 3: early agents, whose data are on-policy, move less far
+        clip = adaptive_clip(train.clip, position + 1, self.spec.n_agents, algo.adaptive_clip_weight)
+        return AgentObjective(advantages, scale, ratio_scale=scale, clip=clip)

@@ -1,5 +1,7 @@
-"""What every algorithm shares: the typed batch, the networks and optimisers, the per-agent PPO actor step,
-the critic step, and checkpointable state. An algorithm subclasses `Algorithm` and implements `update`.
+"""What every algorithm shares: the networks and optimisers, the per-agent actor step (PPO's, with an optional
+intrinsic term), the critic step, and checkpointable state. An algorithm subclasses `Algorithm` and
+implements `update`; the sequential ones (HAPPO and those built on it) subclass `Sequential`
+(madpo/algos/sequential.py).
 
 Register a new algorithm by decorating its class with `@register` in its own module under madpo/algos/
 (found automatically) and adding madpo/conf/algo/<name>.yaml.
@@ -10,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from types import SimpleNamespace
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -18,39 +20,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch import Tensor, nn
 
 from madpo import metrics as M
-from madpo.nets import Critic, GaussianActor, ValueNorm
-
-
-class Batch(NamedTuple):
-    """One iteration's samples, flattened over (step, env): B = rollout_steps * n_envs."""
-
-    obs: Tensor  # [n_agents, B, obs_dim] per-agent observations (zero-padded to the largest agent's)
-    state: Tensor  # [B, state_dim] global state (critic input, and the state kernels of MADPO)
-    actions: Tensor  # [n_agents, B, act_dim] sampled (unclipped) actions
-    old_log_probs: Tensor  # [n_agents, B] log pi_old(a^i | o^i), summed over action dimensions
-    old_means: Tensor  # [n_agents, B, act_dim] rollout policy means
-    old_log_std: Tensor  # [n_agents, act_dim] rollout policy log-stds
-    advantages: Tensor  # [B] GAE advantages (raw, not normalised)
-    returns: Tensor  # [B] value targets (advantages + values), in reward units
-    value_preds: Tensor  # [B] critic outputs at rollout time, normalised units (for the clipped value loss)
-    # [rollout_steps, n_envs] episode ended at this step (terminated or truncated): for estimators that
-    # re-weight the GAE sum along trajectories (A2PO's off-policy correction); B = rollout_steps * n_envs
-    dones: Tensor | None = None
-
-
-class EnvSpec(NamedTuple):
-    """What an algorithm needs to know about the environment."""
-
-    n_agents: int
-    obs_dim: int  # the largest agent observation size (smaller ones are zero-padded)
-    act_dim: int  # every agent's action size (equal within each supported scenario)
-    state_dim: int
-    default_order: list[int]
-    specialization_order: list[int]
-    # Each agent's action box in the policy's units ([n_agents][act_dim]): what the environment can execute
-    # (train.action_map=affine: [-1, 1]; clip: the actuator ranges). None: [-1, 1] for every dimension.
-    act_low: list[list[float]] | None = None
-    act_high: list[list[float]] | None = None
+from madpo.data import Batch, EnvSpec
+from madpo.nets import Critic, GaussianActor, ValueNorm, gaussian_log_prob
 
 
 class Diverged(ArithmeticError):
@@ -161,6 +132,26 @@ def _global_norm(grads: tuple[Tensor | None, ...]) -> float:
     return math.sqrt(sum(float(g.square().sum()) for g in grads if g is not None))
 
 
+class ExtraTerm:
+    """An intrinsic term in one agent's objective for one iteration (MADPO's mutual divergence).
+
+    The algorithm builds one per agent per iteration, holding what the term compares against; the actor
+    update calls it at every gradient step and maximises it beside the surrogate.
+    """
+
+    def __init__(self, actor: GaussianActor):
+        self.actor = actor
+
+    def __call__(self, batch_mean: Tensor | None) -> Tensor:
+        """The term at this gradient step. `batch_mean`: the actor's differentiable mean on the agent's whole
+        batch from this step's forward pass (None on a minibatch), for terms that can use its rows."""
+        raise NotImplementedError
+
+    def gradients(self, value: Tensor) -> tuple[Tensor | None, ...]:
+        """d value / d the actor's parameters, for `incentive_strength` (the graph is kept)."""
+        return gradients(self.actor, value)
+
+
 class Algorithm:
     """Base of every on-policy CTDE algorithm: per-agent Gaussian actors, one V critic on the global state."""
 
@@ -190,14 +181,6 @@ class Algorithm:
         """Improve the actors and the critic on one iteration's batch; return diagnostics (metric names)."""
         raise NotImplementedError
 
-    def incentive(self, agent: int) -> Tensor | None:
-        """An intrinsic term added to agent's objective at every actor gradient step (None: nothing)."""
-        return None
-
-    def incentive_gradients(self, agent: int, incentive: Tensor) -> tuple[Tensor | None, ...]:
-        """d incentive / d the agent's actor parameters, for `incentive_strength` (the graph is kept)."""
-        return gradients(self.actors[agent], incentive)
-
     # ---- shared pieces ----------------------------------------------------------------------------
     def agent_order(self) -> list[int]:
         """The order of this iteration's sequential update (cfg.algo.order)."""
@@ -218,7 +201,7 @@ class Algorithm:
             return [slice(None)]
         return list(torch.randperm(n, generator=self.generator).chunk(count))
 
-    def ppo_actor_update(
+    def update_actor(
         self,
         agent: int,
         obs: Tensor,
@@ -227,12 +210,14 @@ class Algorithm:
         weights: Tensor,
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
+        extra: ExtraTerm | None = None,
     ) -> dict[str, float]:
-        """PPO epochs on one actor: maximise E[min(r w, clip(r) w)] + entropy bonus + incentive(agent).
+        """One agent's policy step; here PPO epochs maximising E[min(r w, clip(r) w)] + entropy bonus + extra.
 
         `weights` is the advantage, times HAPPO's factor M for sequential algorithms (Eq. 1-2).
         `ratio_scale` (fixed, per sample) multiplies r inside the clip (A2PO: the preceding agents' clipped
-        joint ratio); `clip` replaces train.clip (A2PO's per-position clipping parameter).
+        joint ratio); `clip` replaces train.clip (A2PO's per-position clipping parameter); `extra` is an
+        intrinsic term maximised beside the surrogate at every gradient step (MADPO's divergence).
         """
         train, actor, optim = self.train_cfg, self.actors[agent], self.actor_optims[agent]
         clip = train.clip if clip is None else clip
@@ -241,7 +226,8 @@ class Algorithm:
         first_step = True
         for _ in range(train.ppo_epochs):
             for mb in self.minibatches(obs.shape[0], train.num_minibatches):
-                log_probs = actor.log_prob(obs[mb], actions[mb])
+                mean = actor(obs[mb])
+                log_probs = gaussian_log_prob(actions[mb], mean, actor.log_std)
                 ratio = torch.exp(log_probs - old_log_probs[mb])
                 if ratio_scale is not None:
                     ratio = ratio * ratio_scale[mb]
@@ -249,17 +235,19 @@ class Algorithm:
                 policy_loss = -torch.min(ratio * w, ratio.clamp(1.0 - clip, 1.0 + clip) * w).mean()
                 entropy = actor.entropy()
                 loss = policy_loss - entropy_coef * entropy
-                extra = self.incentive(agent)
-                measure = extra is not None and first_step  # the incentive's weight, once per agent
-                if measure:  # the incentive's own graph is small: its backward, not the surrogate's
-                    surrogate, incentive_grads = loss, self.incentive_gradients(agent, extra)
-                if extra is not None:
-                    loss = loss - extra
+                term = None
+                if extra is not None:  # the whole batch's means are offered to the term (minibatch: none)
+                    term = extra(mean if isinstance(mb, slice) else None)
+                measure = term is not None and first_step  # the term's weight, once per agent
+                if measure:  # the term's own graph is small: its backward, not the surrogate's
+                    surrogate, term_grads = loss, extra.gradients(term)
+                if term is not None:
+                    loss = loss - term
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
                 if measure:
-                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, extra, incentive_grads))
+                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, term, term_grads))
                 grad_norm = nn.utils.clip_grad_norm_(actor.parameters(), train.max_grad_norm)
                 check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
                 optim.step()

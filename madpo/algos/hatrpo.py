@@ -25,7 +25,7 @@ from torch import Tensor
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from madpo import metrics as M
-from madpo.algos.base import check_finite, register, sample_kl
+from madpo.algos.base import ExtraTerm, check_finite, register, sample_kl
 from madpo.algos.happo import HAPPO
 from madpo.divergence import gaussian_kl
 
@@ -59,7 +59,7 @@ def conjugate_gradient(
 class HATRPO(HAPPO):
     name = "hatrpo"
 
-    def ppo_actor_update(
+    def update_actor(
         self,
         agent: int,
         obs: Tensor,
@@ -68,8 +68,12 @@ class HATRPO(HAPPO):
         weights: Tensor,
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
+        extra: ExtraTerm | None = None,
     ) -> dict[str, float]:
-        """HAPPO's per-agent step, here one KL-constrained trust-region step on `weights` = M x advantage."""
+        """HAPPO's per-agent step, here one KL-constrained trust-region step on `weights` = M x advantage.
+
+        HAPPO passes no ratio scale, clip or extra term; a trust region has no use for them.
+        """
         algo = self.cfg.algo  # read once: OmegaConf lookups are slow in loops
         delta, damping = float(algo.kl_threshold), float(algo.cg_damping)
         accept_ratio, backtrack = float(algo.line_search_accept_ratio), float(algo.backtrack_coef)

@@ -18,8 +18,12 @@ maximised, with D the conditional Cauchy-Schwarz estimator of Eq. 11 (madpo/dive
   inter and intra terms are estimated in one call (`divergence.conditional_cs_divergences`), which
   computes the current policy's own kernel term once for both.
 - The current policy's means at the subset are rows of PPO's forward pass on the whole batch, which
-  precedes the incentive in every gradient step (one minibatch, the default): they are taken from there
-  (a forward hook on the agent's mean network) rather than from a second forward pass and its backward.
+  precedes the incentive in every gradient step (one minibatch, the default): the actor update hands
+  that forward's means to the term, which takes its rows rather than running a second forward pass
+  and its backward.
+- Per iteration, `begin_iteration` draws the subset and its state Grams (an `Iteration`); per agent,
+  `extra_term` builds a `MutualDivergence` holding the fixed sides it compares against; the actor
+  update calls it at every gradient step. Only the previous iteration's samples persist (`previous`).
 - incentive: cs (Eq. 11) | kl (closed-form Gaussian KL at the same states, same weights) | entropy (the
   policy entropy in place of each divergence, same weights) | none (exactly HAPPO).
 - kernel_actions: executed (default) | raw. The action kernels compare the actions the environment
@@ -51,8 +55,9 @@ from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import Batch, Diverged, EnvSpec, NonFiniteLoss, Stats, register, trainable
+from madpo.algos.base import Diverged, ExtraTerm, NonFiniteLoss, Stats, register, trainable
 from madpo.algos.happo import HAPPO
+from madpo.data import Batch, EnvSpec
 
 
 class Samples(NamedTuple):
@@ -85,6 +90,33 @@ def _term_name(term: str) -> str:
     return "inter-agent" if term == M.DIV_INTER else "intra-agent"
 
 
+class Iteration(NamedTuple):
+    """What every agent's term shares within one iteration."""
+
+    stats: Stats  # the divergence diagnostics, merged into the iteration's
+    rollout_means: Tensor  # [n_agents, B, act_dim] the batch's rollout means, for the runaway diagnosis
+    current: Samples | None  # this iteration's subset (None with incentive=none)
+    subset: Tensor | None  # its batch indices
+    grams_inter: divergence.StateGrams | None  # cs: the subset's states against themselves
+    grams_intra: divergence.StateGrams | None  # cs: against the previous iteration's (None in the first)
+
+
+class PrecedingPolicy(NamedTuple):
+    """pibar_k^{i-1}: the preceding agent's updated policy at this iteration's states (no gradient)."""
+
+    mean: Tensor  # [n, act_dim]
+    log_std: Tensor  # [act_dim]
+    actions: Tensor  # [n, act_dim] samples of it (clamped to its box for cs with executed kernels)
+    grams: divergence.StateGrams | None  # cs: the inter Grams with this side's own kernel term
+
+
+class PreviousPolicy(NamedTuple):
+    """pibar_{k-1}^i: the agent's own samples of the previous iteration, as the cs estimator compares them."""
+
+    actions: Tensor  # [n, act_dim] (clamped to the agent's box with executed kernels)
+    grams: divergence.StateGrams  # the intra Grams with this side's own kernel term
+
+
 @register
 class MADPO(HAPPO):
     name = "madpo"
@@ -99,31 +131,11 @@ class MADPO(HAPPO):
         low, high = box(self.spec)
         self.act_low, self.act_high = torch.tensor(low), torch.tensor(high)  # [n_agents, act_dim]
         self.bound = [box_bound(lo, hi, self.sigma) for lo, hi in zip(low, high, strict=True)]
-        self.iteration = 0  # updates done, for the runaway diagnosis
+        self.previous: Samples | None = None  # pibar_{k-1}: last iteration's samples (checkpointed)
+        # for the diagnoses only: updates done; each term's first finite and latest estimate per agent
+        self.iteration = 0
         self.first_seen: dict[tuple[str, int], tuple[int, float]] = {}  # (term, agent) -> (iteration, value)
-        self.last_means: Tensor | None = None  # the rollout means of the current batch, [n_agents, B, da]
-        self.previous: Samples | None = None  # pibar_{k-1}: last iteration's samples
-        self.current: Samples | None = None
-        self.stats = Stats()
-        self.subset: Tensor | None = None  # the batch indices of `current`
-        self.batch_obs: Tensor | None = None  # the observations of the agent being updated
-        self.batch_mean: Tensor | None = None  # its actor's mean on them, from this gradient step's forward
-        self.subset_mean: Tensor | None = None  # this step's rows of batch_mean at the subset, when used
-        if self.reuses_batch_forward:
-            for actor in self.actors:
-                actor.mean_net.register_forward_hook(self._keep_batch_mean)
-
-    def _keep_batch_mean(self, module: torch.nn.Module, inputs: tuple[Tensor, ...], output: Tensor) -> None:
-        # Only a differentiable forward on exactly the whole batch of the agent being updated (PPO's loss).
-        obs, batch_obs = inputs[0], self.batch_obs
-        if (
-            output.requires_grad
-            and batch_obs is not None
-            and obs.data_ptr() == batch_obs.data_ptr()
-            and obs.shape == batch_obs.shape
-            and obs.stride() == batch_obs.stride()
-        ):
-            self.batch_mean = output
+        self.latest: dict[tuple[str, int], float] = {}
 
     def kernel_view(self, agent: int, actions: Tensor) -> Tensor:
         """The actions the action kernels compare: clamped to the agent's box unless kernel_actions=raw."""
@@ -131,148 +143,71 @@ class MADPO(HAPPO):
             return actions
         return torch.clamp(actions, self.act_low[agent], self.act_high[agent])
 
-    def begin_update(self, batch: Batch) -> None:
-        self.stats = Stats()
-        self.last_means = batch.old_means
+    def begin_iteration(self, batch: Batch) -> Iteration:
         if self.kind == "none":
-            return
+            return Iteration(Stats(), batch.old_means, None, None, None, None)
         idx = divergence.subsample_indices(
             batch.state.shape[0], self.cfg.algo.divergence_samples, self.generator
         )
-        self.subset = idx
-        self.current = Samples(
+        current = Samples(
             batch.obs[:, idx],
             batch.state[idx],
             batch.actions[:, idx],
             batch.old_means[:, idx],
             batch.old_log_std,
         )
+        grams_inter = grams_intra = None
         if self.kind == "cs":
-            s, prev = self.current.state, self.previous
-            self.grams_inter = divergence.state_grams(s, s, self.sigma)
-            self.grams_intra = None
+            s, prev = current.state, self.previous
+            grams_inter = divergence.state_grams(s, s, self.sigma)
             if prev is not None:  # the current side's own weights are the inter term's (same states)
                 grams = divergence.state_grams(s, prev.state, self.sigma)
-                self.grams_intra = grams._replace(weight_pp=self.grams_inter.weight_pp)
+                grams_intra = grams._replace(weight_pp=grams_inter.weight_pp)
+        return Iteration(Stats(), batch.old_means, current, idx, grams_inter, grams_intra)
 
-    def begin_agent(self, agent: int, preceding: int | None, batch: Batch) -> None:
-        self.agent, self.preceding_mean, self.preceding_actions = agent, None, None
-        self.batch_obs, self.batch_mean = batch.obs[agent], None
-        if self.kind == "none":
-            return
-        if self.kind == "cs" and self.previous is not None:
-            # pibar_{k-1}^i's own term does not change while agent i is optimised
-            self.intra_actions = self.kernel_view(agent, self.previous.actions[agent])
-            self.grams_intra_agent = divergence.with_fixed_term(self.grams_intra, self.intra_actions)
-        if preceding is None:
-            return
-        with (
-            torch.no_grad()
-        ):  # pibar_k^{i-1}: the preceding agent's updated policy at this iteration's states
-            actor = self.actors[preceding]
-            self.preceding_mean = actor(self.current.obs[preceding])
-            self.preceding_log_std = actor.log_std.detach().clone()
-            noise = torch.randn(self.preceding_mean.shape, generator=self.generator)
-            self.preceding_actions = self.preceding_mean + torch.exp(self.preceding_log_std) * noise
-        if self.kind == "cs":
-            self.preceding_actions = self.kernel_view(preceding, self.preceding_actions)
-            self.grams_inter_agent = divergence.with_fixed_term(self.grams_inter, self.preceding_actions)
-
-    def current_mean(self, agent: int) -> Tensor:
-        """The agent's actor mean at the subset: from this step's batch forward when there was one."""
-        batch_mean, self.batch_mean = self.batch_mean, None  # one gradient step's forward serves one step
-        if batch_mean is None:
-            self.subset_mean = None
-            return self.actors[agent](self.current.obs[agent])
-        self.subset_mean = batch_mean[self.subset]
-        return self.subset_mean
-
-    def incentive_gradients(self, agent: int, incentive: Tensor) -> tuple[Tensor | None, ...]:
-        """d incentive / d parameters without a backward pass through the whole batch's forward.
-
-        When the means came from the batch forward (`current_mean`), the incentive's graph runs through
-        all its rows: take the gradient at the subset's means, then carry it through a forward of the
-        mean network on the subset rows alone (the same Jacobian: every layer acts row by row). The
-        training step's own backward is untouched, so only this measurement's rounding changes.
-        """
-        subset_mean = self.subset_mean
-        if subset_mean is None or not incentive.requires_grad:
-            return super().incentive_gradients(agent, incentive)
-        actor = self.actors[agent]
-        params, net_params = trainable(actor), trainable(actor.mean_net)
-        net_ids = {id(p) for p in net_params}
-        others = [p for p in params if id(p) not in net_ids]  # the std parameter
-        d_mean, *d_others = torch.autograd.grad(
-            incentive, [subset_mean, *others], retain_graph=True, allow_unused=True
-        )
-        d_net: tuple[Tensor | None, ...] = (None,) * len(net_params)
-        if d_mean is not None:
-            rows = actor.mean_net(self.current.obs[agent])
-            d_net = torch.autograd.grad(rows, net_params, grad_outputs=d_mean, allow_unused=True)
-        found = dict(zip(map(id, net_params), d_net, strict=True))
-        found |= dict(zip(map(id, others), d_others, strict=True))
-        return tuple(found[id(p)] for p in params)
-
-    def incentive(self, agent: int) -> Tensor | None:
+    def extra_term(
+        self, context: Iteration, batch: Batch, agent: int, preceding: int | None
+    ) -> MutualDivergence | None:
         if self.kind == "none":
             return None
-        actor, cur, prev = self.actors[agent], self.current, self.previous
-        inter = intra = None
-        if self.kind == "entropy":
-            inter = actor.entropy() if self.preceding_mean is not None else None
-            intra = actor.entropy() if prev is not None else None
-        elif self.kind == "kl":
-            mean = actor(cur.obs[agent])
-            if self.preceding_mean is not None:
-                inter = divergence.gaussian_kl(
-                    mean, actor.log_std, self.preceding_mean, self.preceding_log_std
-                ).mean()
-            if prev is not None:
-                intra = divergence.gaussian_kl(
-                    actor(prev.obs[agent]), actor.log_std, prev.means[agent], prev.log_std[agent]
-                ).mean()
-        else:  # cs: reparameterised samples of the current policy at this iteration's states
-            mean = self.current_mean(agent)
-            noise = torch.randn(mean.shape, generator=self.generator)
-            sampled = mean + torch.exp(actor.log_std) * noise
-            actions = self.kernel_view(agent, sampled)
-            if self.executed:  # samples outside the box give the incentive no gradient
-                low, high = self.act_low[agent], self.act_high[agent]
-                outside = ((sampled < low) | (sampled > high)).float().mean().item()
-                self.stats.add_for_agent(agent, {M.OUTSIDE_BOX: outside})
-            sides = []  # both terms in one estimator call: they share the current policy's own kernel term
-            if self.preceding_actions is not None:
-                sides.append((cur.state, self.preceding_actions, self.grams_inter_agent))
-            if prev is not None:
-                sides.append((prev.state, self.intra_actions, self.grams_intra_agent))
-            if sides:
-                values = divergence.conditional_cs_divergences(cur.state, actions, sides, self.sigma)
-                inter = values[0] if self.preceding_actions is not None else None
-                intra = values[-1] if prev is not None else None
-        weighted = []  # no zero tensor to start from: one autograd node less per gradient step
-        if inter is not None:
-            weighted.append((self.lam / self.sigma) * inter)
-            self.record(M.DIV_INTER, agent, inter.item())
-        if intra is not None:
-            weighted.append(((1.0 - self.lam) / self.sigma) * intra)
-            self.record(M.DIV_INTRA, agent, intra.item())
-        total = sum(weighted[1:], weighted[0]) if weighted else torch.zeros(())
-        self.stats.add({M.INCENTIVE: total.item()})
-        return total
+        previous = None
+        if self.kind == "cs" and self.previous is not None:
+            # pibar_{k-1}^i's own term does not change while agent i is optimised
+            actions = self.kernel_view(agent, self.previous.actions[agent])
+            previous = PreviousPolicy(actions, divergence.with_fixed_term(context.grams_intra, actions))
+        inter = None
+        if preceding is not None:
+            with torch.no_grad():
+                actor = self.actors[preceding]
+                mean = actor(context.current.obs[preceding])
+                log_std = actor.log_std.detach().clone()
+                noise = torch.randn(mean.shape, generator=self.generator)
+                actions = mean + torch.exp(log_std) * noise
+            grams = None
+            if self.kind == "cs":
+                actions = self.kernel_view(preceding, actions)
+                grams = divergence.with_fixed_term(context.grams_inter, actions)
+            inter = PrecedingPolicy(mean, log_std, actions, grams)
+        return MutualDivergence(self, context, agent, inter, previous)
 
-    def record(self, term: str, agent: int, value: float) -> None:
+    def end_iteration(self, context: Iteration) -> dict[str, float]:
+        self.previous = context.current  # Algorithm 1, line 14: keep T_k, drop T_{k-1}
+        return context.stats.means()
+
+    def record(self, context: Iteration, term: str, agent: int, value: float) -> None:
         """Log one estimate (mean over agents and per agent); stop a raw-kernel term that runs away."""
-        self.stats.add_for_agent(agent, {term: value})
+        context.stats.add_for_agent(agent, {term: value})
+        self.latest[(term, agent)] = value
         if math.isfinite(value):
             self.first_seen.setdefault((term, agent), (self.iteration, value))
         if self.kind == "cs" and not self.executed and value > self.runaway_factor * self.bound[agent]:
-            raise Diverged(self.runaway(term, agent, value))
+            raise Diverged(self.runaway(context, term, agent, value))
 
-    def runaway(self, term: str, agent: int, value: float) -> str:
+    def runaway(self, context: Iteration, term: str, agent: int, value: float) -> str:
         """One line: how the term grew, against what actions inside the box can give, and the cure."""
         since, first = self.first_seen[(term, agent)]
         name = _term_name(term)
-        means = "" if self.last_means is None else f" (action means up to {self.last_means.abs().max():.3g})"
+        means = f" (action means up to {context.rollout_means.abs().max():.3g})"
         return (
             f"the {name} divergence of agent {agent} grew from {first:.3g} at iteration {since} to "
             f"{value:.3g}, {value / self.bound[agent]:.0f}x the "
@@ -283,14 +218,13 @@ class MADPO(HAPPO):
 
     def fastest_growing(self) -> str | None:
         """The logged term with the largest growth since first seen, as one clause (None before any)."""
-        latest = {key: value for key, value in self.stats.values.items() if "/agent" in key}
         best = None
         for (term, agent), (since, first) in self.first_seen.items():
-            values = latest.get(M.per_agent(term, agent))
-            if values and math.isfinite(values[-1]):
-                growth = values[-1] / first if first > 0 else math.inf
+            last = self.latest[(term, agent)]
+            if math.isfinite(last):
+                growth = last / first if first > 0 else math.inf
                 if best is None or growth > best[0]:
-                    best = (growth, term, agent, since, first, values[-1])
+                    best = (growth, term, agent, since, first, last)
         if best is None:
             return None
         _, term, agent, since, first, last = best
@@ -300,22 +234,121 @@ class MADPO(HAPPO):
             f"to {last:.3g}"
         )
 
-    def end_update(self, batch: Batch) -> None:
-        self.previous, self.current = self.current, None  # Algorithm 1, line 14: keep T_k, drop T_{k-1}
-        self.batch_obs = self.batch_mean = self.subset_mean = None  # no graph kept past the update
-
     def update(self, batch: Batch) -> dict[str, float]:
         try:
-            diagnostics = super().update(batch)
+            return super().update(batch)
         except NonFiniteLoss as exc:
-            cause = self.fastest_growing()
-            raise NonFiniteLoss(exc.quantity, exc.value, cause) from None
+            raise NonFiniteLoss(exc.quantity, exc.value, self.fastest_growing()) from None
         finally:
             self.iteration += 1
-        return diagnostics | self.stats.means()
 
     def extra_state(self) -> Any:
         return None if self.previous is None else self.previous._asdict()
 
     def load_extra_state(self, state: Any) -> None:
         self.previous = None if state is None else Samples(**state)
+
+
+class MutualDivergence(ExtraTerm):
+    """One agent's incentive for one iteration: (lam / sigma) D_inter + ((1 - lam) / sigma) D_intra."""
+
+    def __init__(
+        self,
+        algo: MADPO,
+        context: Iteration,
+        agent: int,
+        preceding: PrecedingPolicy | None,
+        previous: PreviousPolicy | None,
+    ):
+        super().__init__(algo.actors[agent])
+        self.algo, self.context, self.agent = algo, context, agent
+        self.preceding, self.previous = preceding, previous
+        self.has_previous = algo.previous is not None  # an intra term exists (kl, entropy: no Grams kept)
+        self.subset_mean: Tensor | None = None  # the last call's rows of the batch forward, when used
+
+    def __call__(self, batch_mean: Tensor | None) -> Tensor:
+        algo, kind = self.algo, self.algo.kind
+        if kind == "entropy":
+            inter = self.actor.entropy() if self.preceding is not None else None
+            intra = self.actor.entropy() if self.has_previous else None
+        elif kind == "kl":
+            inter, intra = self._kl()
+        else:
+            inter, intra = self._cs(batch_mean)
+        weighted = []  # no zero tensor to start from: one autograd node less per gradient step
+        if inter is not None:
+            weighted.append((algo.lam / algo.sigma) * inter)
+            algo.record(self.context, M.DIV_INTER, self.agent, inter.item())
+        if intra is not None:
+            weighted.append(((1.0 - algo.lam) / algo.sigma) * intra)
+            algo.record(self.context, M.DIV_INTRA, self.agent, intra.item())
+        total = sum(weighted[1:], weighted[0]) if weighted else torch.zeros(())
+        self.context.stats.add({M.INCENTIVE: total.item()})
+        return total
+
+    def _kl(self) -> tuple[Tensor | None, Tensor | None]:
+        """Closed-form Gaussian KLs at the same states as the cs estimate."""
+        actor, agent, cur, prev = self.actor, self.agent, self.context.current, self.algo.previous
+        mean = actor(cur.obs[agent])
+        inter = intra = None
+        if self.preceding is not None:
+            p = self.preceding
+            inter = divergence.gaussian_kl(mean, actor.log_std, p.mean, p.log_std).mean()
+        if prev is not None:
+            intra = divergence.gaussian_kl(
+                actor(prev.obs[agent]), actor.log_std, prev.means[agent], prev.log_std[agent]
+            ).mean()
+        return inter, intra
+
+    def _cs(self, batch_mean: Tensor | None) -> tuple[Tensor | None, Tensor | None]:
+        """Eq. 11 on reparameterised samples of the current policy at this iteration's states."""
+        algo, actor, agent, cur = self.algo, self.actor, self.agent, self.context.current
+        if batch_mean is None or not algo.reuses_batch_forward:
+            self.subset_mean = None
+            mean = actor(cur.obs[agent])
+        else:
+            mean = self.subset_mean = batch_mean[self.context.subset]
+        noise = torch.randn(mean.shape, generator=algo.generator)
+        sampled = mean + torch.exp(actor.log_std) * noise
+        actions = algo.kernel_view(agent, sampled)
+        if algo.executed:  # samples outside the box give the incentive no gradient
+            low, high = algo.act_low[agent], algo.act_high[agent]
+            outside = ((sampled < low) | (sampled > high)).float().mean().item()
+            self.context.stats.add_for_agent(agent, {M.OUTSIDE_BOX: outside})
+        sides = []  # both terms in one estimator call: they share the current policy's own kernel term
+        if self.preceding is not None:
+            sides.append((cur.state, self.preceding.actions, self.preceding.grams))
+        if self.previous is not None:
+            sides.append((algo.previous.state, self.previous.actions, self.previous.grams))
+        if not sides:
+            return None, None
+        values = divergence.conditional_cs_divergences(cur.state, actions, sides, algo.sigma)
+        inter = values[0] if self.preceding is not None else None
+        intra = values[-1] if self.previous is not None else None
+        return inter, intra
+
+    def gradients(self, value: Tensor) -> tuple[Tensor | None, ...]:
+        """d value / d parameters without a backward pass through the whole batch's forward.
+
+        When the means came from the batch forward, the term's graph runs through all its rows: take the
+        gradient at the subset's means, then carry it through a forward of the mean network on the subset
+        rows alone (the same Jacobian: every layer acts row by row). The training step's own backward is
+        untouched, so only this measurement's rounding changes.
+        """
+        subset_mean = self.subset_mean
+        if subset_mean is None or not value.requires_grad:
+            return super().gradients(value)
+        actor = self.actor
+        params, net_params = trainable(actor), trainable(actor.mean_net)
+        net_ids = {id(p) for p in net_params}
+        others = [p for p in params if id(p) not in net_ids]  # the std parameter
+        d_mean, *d_others = torch.autograd.grad(
+            value, [subset_mean, *others], retain_graph=True, allow_unused=True
+        )
+        d_net: tuple[Tensor | None, ...] = (None,) * len(net_params)
+        if d_mean is not None:
+            rows = actor.mean_net(self.context.current.obs[self.agent])
+            d_net = torch.autograd.grad(rows, net_params, grad_outputs=d_mean, allow_unused=True)
+        found = dict(zip(map(id, net_params), d_net, strict=True))
+        found |= dict(zip(map(id, others), d_others, strict=True))
+        return tuple(found[id(p)] for p in params)

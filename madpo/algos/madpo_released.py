@@ -21,15 +21,24 @@ The preset (conf/algo/madpo_released.yaml) also sets the released code's network
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import Batch, NonFiniteLoss, Stats, make_actor, register
+from madpo.algos.base import ExtraTerm, NonFiniteLoss, Stats, make_actor, register
 from madpo.algos.happo import HAPPO
+from madpo.data import Batch
+
+
+class Iteration(NamedTuple):
+    """What every agent's term shares within one iteration."""
+
+    stats: Stats
+    idx: Tensor  # the agent's own samples: a subset of the batch
+    preceding_idx: Tensor  # the index-(i-1) agent's samples: an independent subset
 
 
 @register
@@ -41,58 +50,23 @@ class ReleasedMADPO(HAPPO):
         algo = self.cfg.algo
         self.lam, self.sigma, self.div_coef = float(algo.lam), float(algo.sigma), float(algo.div_coef)
         self.step_earlier = [make_actor(self.cfg, self.spec) for _ in self.actors]  # HARL-fork's `old_actor`
-        self.stats = Stats()
 
-    def begin_update(self, batch: Batch) -> None:
-        self.stats = Stats()
+    def begin_iteration(self, batch: Batch) -> Iteration:
         n, size = batch.state.shape[0], self.cfg.algo.divergence_samples
-        self.idx = divergence.subsample_indices(n, size, self.generator)
-        self.preceding_idx = divergence.subsample_indices(n, size, self.generator)
+        idx = divergence.subsample_indices(n, size, self.generator)
+        return Iteration(Stats(), idx, divergence.subsample_indices(n, size, self.generator))
 
-    def begin_agent(self, agent: int, preceding: int | None, batch: Batch) -> None:
-        by_index = agent - 1 if agent > 0 else None
-        self.obs, self.actions = batch.obs[agent, self.idx], batch.actions[agent, self.idx]
-        self.grams_intra = divergence.state_grams(self.obs, self.obs, self.sigma)
-        self.preceding_log_probs = None
-        if by_index is not None:
-            self.preceding_obs = batch.obs[by_index, self.preceding_idx]
-            with torch.no_grad():
-                self.preceding_log_probs = self.actors[by_index].log_prob_per_dim(
-                    self.preceding_obs, batch.actions[by_index, self.preceding_idx]
-                )
-            self.grams_inter = divergence.state_grams(
-                self.obs, self.preceding_obs, self.sigma, actions_q=self.preceding_log_probs
-            )
+    def extra_term(
+        self, context: Iteration, batch: Batch, agent: int, preceding: int | None
+    ) -> ReleasedDivergence:
+        return ReleasedDivergence(self, context, batch, agent)  # compares with index i-1, not `preceding`
 
-    def incentive(self, agent: int) -> Tensor | None:
-        actor, earlier = self.actors[agent], self.step_earlier[agent]
-        log_probs = actor.log_prob_per_dim(self.obs, self.actions)
-        with torch.no_grad():
-            earlier_log_probs = earlier.log_prob_per_dim(self.obs, self.actions)
-        earlier.load_state_dict(actor.state_dict())  # this step's parameters are the next step's "earlier"
-        intra = divergence.conditional_cs_divergence(
-            self.obs, log_probs, self.obs, earlier_log_probs, self.sigma, state_grams=self.grams_intra
-        ) / math.log(2.0)
-        self.stats.add_for_agent(agent, {M.DIV_INTRA: intra.item()})
-        total = (1.0 - self.lam) * intra
-        if self.preceding_log_probs is not None:
-            inter = divergence.conditional_cs_divergence(
-                self.obs,
-                log_probs,
-                self.preceding_obs,
-                self.preceding_log_probs,
-                self.sigma,
-                state_grams=self.grams_inter,
-            ) / math.log(2.0)
-            self.stats.add_for_agent(agent, {M.DIV_INTER: inter.item()})
-            total = total + self.lam * inter
-        total = self.div_coef * total
-        self.stats.add({M.INCENTIVE: total.item()})
-        return total
+    def end_iteration(self, context: Iteration) -> dict[str, float]:
+        return context.stats.means()
 
     def update(self, batch: Batch) -> dict[str, float]:
         try:
-            return super().update(batch) | self.stats.means()
+            return super().update(batch)
         except NonFiniteLoss as exc:
             # The released objective has no maximum: log-probs of the buffered actions fall without bound
             # as the means leave them, and x div_coef that outweighs the clipped surrogate.
@@ -109,3 +83,51 @@ class ReleasedMADPO(HAPPO):
     def load_extra_state(self, state: Any) -> None:
         for actor, saved in zip(self.step_earlier, state["step_earlier"], strict=True):
             actor.load_state_dict(saved)
+
+
+class ReleasedDivergence(ExtraTerm):
+    """One agent's released term for one iteration: div_coef ((1 - lam) D_intra + lam D_inter), in bits."""
+
+    def __init__(self, algo: ReleasedMADPO, context: Iteration, batch: Batch, agent: int):
+        super().__init__(algo.actors[agent])
+        self.algo, self.context, self.agent = algo, context, agent
+        self.earlier = algo.step_earlier[agent]
+        self.obs, self.actions = batch.obs[agent, context.idx], batch.actions[agent, context.idx]
+        self.grams_intra = divergence.state_grams(self.obs, self.obs, algo.sigma)
+        self.preceding_log_probs = None  # agent 0 has no index-(i-1) agent
+        if agent > 0:
+            by_index, idx = agent - 1, context.preceding_idx
+            self.preceding_obs = batch.obs[by_index, idx]
+            with torch.no_grad():
+                self.preceding_log_probs = algo.actors[by_index].log_prob_per_dim(
+                    self.preceding_obs, batch.actions[by_index, idx]
+                )
+            self.grams_inter = divergence.state_grams(
+                self.obs, self.preceding_obs, algo.sigma, actions_q=self.preceding_log_probs
+            )
+
+    def __call__(self, batch_mean: Tensor | None) -> Tensor:
+        algo, stats = self.algo, self.context.stats
+        log_probs = self.actor.log_prob_per_dim(self.obs, self.actions)
+        with torch.no_grad():
+            earlier_log_probs = self.earlier.log_prob_per_dim(self.obs, self.actions)
+        self.earlier.load_state_dict(self.actor.state_dict())  # this step's parameters: the next's "earlier"
+        intra = divergence.conditional_cs_divergence(
+            self.obs, log_probs, self.obs, earlier_log_probs, algo.sigma, state_grams=self.grams_intra
+        ) / math.log(2.0)
+        stats.add_for_agent(self.agent, {M.DIV_INTRA: intra.item()})
+        total = (1.0 - algo.lam) * intra
+        if self.preceding_log_probs is not None:
+            inter = divergence.conditional_cs_divergence(
+                self.obs,
+                log_probs,
+                self.preceding_obs,
+                self.preceding_log_probs,
+                algo.sigma,
+                state_grams=self.grams_inter,
+            ) / math.log(2.0)
+            stats.add_for_agent(self.agent, {M.DIV_INTER: inter.item()})
+            total = total + algo.lam * inter
+        total = algo.div_coef * total
+        stats.add({M.INCENTIVE: total.item()})
+        return total

@@ -6,7 +6,8 @@ agents apart (as the paper runs MAPPO: parameter sharing on).
 
 from __future__ import annotations
 
-from madpo.algos.base import Algorithm, Batch, Stats, register
+from madpo.algos.base import Algorithm, Stats, register
+from madpo.data import Batch
 
 
 @register
@@ -19,7 +20,7 @@ class MAPPO(Algorithm):
         advantages = self.normalized_advantages(batch).repeat(n_agents)  # joint advantage for every agent
         stats = Stats()
         stats.add(
-            self.ppo_actor_update(
+            self.update_actor(
                 0,
                 batch.obs.reshape(n_agents * n, -1),
                 batch.actions.reshape(n_agents * n, -1),
