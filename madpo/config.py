@@ -7,9 +7,7 @@ tests, so every path gets the same defaults and the same one-line errors for bad
 from __future__ import annotations
 
 import difflib
-import math
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,20 +15,24 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from madpo.algos.settings import settings_of
+from madpo.checks import (
+    COUNT,
+    NONNEGATIVE,
+    POSITIVE,
+    SEED,
+    UNIT,
+    Bound,
+    ConfigError,
+    require,
+)
 from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
 from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
 
-ORDERS = ("random", "default", "specialization")
-INCENTIVES = ("cs", "kl", "entropy", "none")
-KERNEL_ACTIONS = ("executed", "raw")  # MADPO: what its action kernels compare
 OBS_MODES = ("global", "local")
 ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
-
-
-class ConfigError(ValueError):
-    """Bad config input; the message is one line naming the key and what is wrong."""
 
 
 def algorithms() -> list[str]:
@@ -155,52 +157,6 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     return cfg
 
 
-def _require(cond: bool, key: str, value: Any, what: str) -> None:
-    if not cond:
-        raise ConfigError(f"{key}={value!r}: {what}")
-
-
-@dataclass(frozen=True)
-class Bound:
-    """The type and range a numeric config key must have; `what` is the message when it does not."""
-
-    integer: bool
-    low: float | None = None
-    high: float | None = None
-    open_low: bool = False  # low itself is excluded
-    open_high: bool = False
-
-    def admits(self, value: Any) -> bool:
-        if isinstance(value, bool) or not isinstance(value, int if self.integer else (int, float)):
-            return False
-        if not math.isfinite(value):
-            return False
-        if self.low is not None and (value <= self.low if self.open_low else value < self.low):
-            return False
-        return self.high is None or (value < self.high if self.open_high else value <= self.high)
-
-    @property
-    def what(self) -> str:
-        kind = "an integer" if self.integer else "a finite number"
-        if self.low is not None and self.high is not None:
-            left, right = "(" if self.open_low else "[", ")" if self.open_high else "]"
-            return f"must be {kind} in {left}{_num(self.low)}, {_num(self.high)}{right}"
-        if self.low is not None:
-            return f"must be {kind} {'>' if self.open_low else '>='} {_num(self.low)}"
-        return f"must be {kind}"
-
-
-def _num(x: float) -> str:
-    return str(int(x)) if float(x).is_integer() else str(x)
-
-
-COUNT = Bound(integer=True, low=1)
-POSITIVE = Bound(integer=False, low=0, open_low=True)
-NONNEGATIVE = Bound(integer=False, low=0)
-UNIT = Bound(integer=False, low=0, high=1)
-OPEN_UNIT = Bound(integer=False, low=0, high=1, open_low=True, open_high=True)
-SEED = Bound(integer=True, low=0, high=2**32 - 1)  # what NumPy's and MuJoCo's seeding accept
-
 # Every numeric key of every composed config, with its type and range. validate() refuses a numeric key
 # that is missing here (tests compose every algorithm x scenario x preset), so a new key cannot slip
 # through unchecked. Sizes and counts are >= 1; rates, widths and times are finite and > 0 or >= 0.
@@ -242,21 +198,6 @@ BOUNDS: dict[str, Bound] = {
     "env.agent_obsk": Bound(integer=True, low=0),
     "env.lam": UNIT,
     "env.sigma": POSITIVE,
-    "algo.lam": UNIT,
-    "algo.sigma": POSITIVE,
-    "algo.entropy_coef": NONNEGATIVE,
-    "algo.div_coef": POSITIVE,
-    "algo.runaway_factor": POSITIVE,
-    "algo.divergence_samples": Bound(integer=True, low=2),  # a kernel estimate needs two samples
-    "algo.kl_threshold": POSITIVE,
-    "algo.cg_damping": POSITIVE,
-    "algo.trace_clip": POSITIVE,
-    "algo.cg_iters": COUNT,
-    "algo.line_search_steps": COUNT,
-    "algo.line_search_accept_ratio": UNIT,
-    "algo.adaptive_clip_weight": UNIT,
-    "algo.backtrack_coef": OPEN_UNIT,
-    "algo.preceding_clip_ratio": OPEN_UNIT,
 }
 SWITCHES = ("train.layer_norm", "train.obs_standardize", "train.value_norm")
 LAYER_SIZES = ("train.hidden", "env.hidden")  # lists of layer widths: non-empty, each a count
@@ -274,17 +215,20 @@ def _leaves(node: Any, prefix: str = "") -> list[tuple[str, Any]]:
 
 
 def validate(cfg: DictConfig) -> None:
-    """Check value ranges and types that Hydra's composition cannot; every numeric key has a Bound."""
+    """Check value ranges and types that Hydra's composition cannot; every numeric key has a Bound (the
+    algo group's keys in the algorithm's settings)."""
     for key, value in _leaves(cfg):
+        if key.startswith("algo."):
+            continue  # the algorithm's settings check its own keys, below
         bound = BOUNDS.get(key)
         if bound is not None:
-            _require(bound.admits(value), key, value, bound.what)
+            require(bound.admits(value), key, value, bound.what)
         elif key in SWITCHES:
-            _require(isinstance(value, bool), key, value, "must be true or false")
+            require(isinstance(value, bool), key, value, "must be true or false")
         elif key in LAYER_SIZES:
             sizes = list(value) if isinstance(value, ListConfig) else None
             ok = bool(sizes) and all(COUNT.admits(size) for size in sizes)
-            _require(
+            require(
                 ok, key, sizes if sizes is not None else value, "must be a non-empty list of integers >= 1"
             )
         elif _is_number(value):
@@ -292,30 +236,13 @@ def validate(cfg: DictConfig) -> None:
                 f"{key}={value!r}: no range is declared for this numeric key (madpo.config.BOUNDS)"
             )
     algo = cfg.algo
-    _require(algo.name in algorithms(), "algo.name", algo.name, f"must be one of {', '.join(algorithms())}")
-    if "order" in algo:
-        orders = (*ORDERS, "semi_greedy") if algo.name == "a2po" else ORDERS
-        _require(algo.order in orders, "algo.order", algo.order, f"must be one of {', '.join(orders)}")
-    if "kernel_actions" in algo:
-        choices = ", ".join(KERNEL_ACTIONS)
-        _require(
-            algo.kernel_actions in KERNEL_ACTIONS,
-            "algo.kernel_actions",
-            algo.kernel_actions,
-            f"must be one of {choices}",
-        )
-    if "incentive" in algo:
-        _require(
-            algo.incentive in INCENTIVES,
-            "algo.incentive",
-            algo.incentive,
-            f"must be one of {', '.join(INCENTIVES)}",
-        )
+    require(algo.name in algorithms(), "algo.name", algo.name, f"must be one of {', '.join(algorithms())}")
+    settings_of(algo.name).check(algo)  # each algorithm owns its keys (madpo/algos/settings.py)
     try:
         check_scenario(cfg.env.name)
     except ScenarioError as exc:
         raise ConfigError(str(exc)) from None
-    _require(
+    require(
         cfg.env.obs_mode in OBS_MODES,
         "env.obs_mode",
         cfg.env.obs_mode,
@@ -323,7 +250,7 @@ def validate(cfg: DictConfig) -> None:
     )
     for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS), ("activation", ACTIVATIONS)):
         value = cfg.train[key]
-        _require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
+        require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
 
 
 def _is_number(value: Any) -> bool:

@@ -24,8 +24,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from madpo import checkpoint, envs
 from madpo import metrics as M
-from madpo.algos import Algorithm, UnknownAlgorithm, make_algorithm
-from madpo.algos.base import Diverged, NonFiniteLoss
+from madpo.algos import UnknownAlgorithm, make_algorithm
+from madpo.algos.base import Algorithm, Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
 from madpo.config import to_yaml
 from madpo.data import EnvSpec

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
+
 import pytest
 from omegaconf import OmegaConf
 
+from madpo.algos.settings import SETTINGS
 from madpo.config import BOUNDS, ConfigError, algorithms, compose_config, presets
 from madpo.envs.catalog import ISAAC_DEXHANDS_SCENARIOS, MAMUJOCO_SCENARIOS, runnable_scenarios
 
@@ -131,5 +135,21 @@ def test_every_numeric_key_of_every_composition_has_a_declared_range() -> None:
             for preset in presets():
                 cfg = compose_config([f"algo={algo}", f"env={env}", f"preset={preset}"])
                 seen |= _numeric_leaves(OmegaConf.to_container(cfg))
-    assert seen - set(BOUNDS) == set()
-    assert set(BOUNDS) - seen == set()
+    declared = set(BOUNDS).union(*(cls.numeric_keys() for cls in SETTINGS.values()))
+    assert seen - declared == set()
+    assert declared - seen == set()
+
+
+def test_each_algorithm_owns_exactly_the_keys_of_its_config_group() -> None:
+    """Every algo group composes to the keys its settings class declares, and each class checks its own."""
+    assert sorted(SETTINGS) == algorithms()
+    for algo in algorithms():
+        cfg = compose_config([f"algo={algo}"])
+        assert set(cfg.algo) - {"name"} == {f.name for f in dataclasses.fields(SETTINGS[algo])}, algo
+    # a2po's extra order is its own: the other sequential algorithms refuse it
+    assert compose_config(["algo=a2po", "algo.order=semi_greedy"]).algo.order == "semi_greedy"
+    refused = "algo.order='semi_greedy': must be one of random, default"
+    with pytest.raises(ConfigError, match=re.escape(refused)):
+        compose_config(["algo=happo", "algo.order=semi_greedy"])
+    with pytest.raises(ConfigError, match=re.escape("algo.kl_threshold=0: must be a finite number > 0")):
+        compose_config(["algo=hatrpo", "algo.kl_threshold=0"])

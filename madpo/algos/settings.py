@@ -1,0 +1,143 @@
+"""Each algorithm's settings, its `algo` config group (madpo/conf/algo/<name>.yaml), as a dataclass that
+checks itself: which keys the algorithm has, and each one's type, range or choices.
+
+BenchMARL's shape (one config dataclass per algorithm) without registering them as Hydra schemas: a schema
+would retype values while composing (an int written where a float field is becomes 1.0), which changes
+the resolved configs that run ids hash. Torch-free, so that composing a config does not import torch;
+the algorithm classes (which import torch) live beside this module and are loaded only when built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+from omegaconf import DictConfig
+
+from madpo.checks import COUNT, NONNEGATIVE, OPEN_UNIT, POSITIVE, UNIT, Bound, ConfigError, require
+
+ORDERS = ("random", "default", "specialization")  # the sequential algorithms' update orders
+INCENTIVES = ("cs", "kl", "entropy", "none")  # MADPO's intrinsic term (paper Fig. 5)
+KERNEL_ACTIONS = ("executed", "raw")  # what MADPO's action kernels compare
+
+
+def bounded(bound: Bound) -> Any:
+    """A numeric setting with its type and range."""
+    return field(metadata={"bound": bound})
+
+
+def one_of(*choices: str) -> Any:
+    """A setting that takes one of `choices`."""
+    return field(metadata={"choices": choices})
+
+
+SETTINGS: dict[str, type[AlgoSettings]] = {}
+
+
+def settings_of(name: str) -> type[AlgoSettings]:
+    """The settings class of algorithm `name` (algo.name)."""
+    if name not in SETTINGS:
+        raise ConfigError(f"algo.name={name!r}: must be one of {', '.join(sorted(SETTINGS))}")
+    return SETTINGS[name]
+
+
+def settings(cls: type[AlgoSettings]) -> type[AlgoSettings]:
+    """Class decorator: `cls` describes the algo group of algo.name == cls.name."""
+    SETTINGS[cls.name] = cls
+    return cls
+
+
+@dataclass(frozen=True)
+class AlgoSettings:
+    """Fields are the algo group's keys besides `name`; metadata says what each admits."""
+
+    name: ClassVar[str]
+
+    @classmethod
+    def check(cls, algo: DictConfig) -> None:
+        """One-line ConfigError for a key this algorithm does not have, lacks, or a value it refuses."""
+        declared = {f.name: f for f in fields(cls)}
+        for key in algo:
+            if key != "name" and key not in declared:
+                raise ConfigError(f"algo.{key}: not a setting of algorithm {cls.name!r}")
+        for name, spec in declared.items():
+            key = f"algo.{name}"
+            if name not in algo:
+                raise ConfigError(f"{key}: missing; algorithm {cls.name!r} needs it")
+            value = algo[name]
+            if "bound" in spec.metadata:
+                bound = spec.metadata["bound"]
+                require(bound.admits(value), key, value, bound.what)
+            else:
+                choices = spec.metadata["choices"]
+                require(value in choices, key, value, f"must be one of {', '.join(choices)}")
+
+    @classmethod
+    def numeric_keys(cls) -> set[str]:
+        """The algo.* keys whose values are numbers."""
+        return {f"algo.{f.name}" for f in fields(cls) if "bound" in f.metadata}
+
+
+@settings
+@dataclass(frozen=True)
+class HAPPOSettings(AlgoSettings):
+    name = "happo"
+    order: str = one_of(*ORDERS)
+    entropy_coef: float = bounded(NONNEGATIVE)
+
+
+@settings
+@dataclass(frozen=True)
+class HATRPOSettings(AlgoSettings):
+    name = "hatrpo"
+    order: str = one_of(*ORDERS)
+    kl_threshold: float = bounded(POSITIVE)  # delta: the mean KL an agent's step may reach
+    cg_iters: int = bounded(COUNT)
+    cg_damping: float = bounded(POSITIVE)
+    line_search_steps: int = bounded(COUNT)
+    line_search_accept_ratio: float = bounded(UNIT)
+    backtrack_coef: float = bounded(OPEN_UNIT)
+
+
+@settings
+@dataclass(frozen=True)
+class MAPPOSettings(AlgoSettings):
+    name = "mappo"
+    entropy_coef: float = bounded(NONNEGATIVE)
+
+
+@settings
+@dataclass(frozen=True)
+class A2POSettings(AlgoSettings):
+    name = "a2po"
+    order: str = one_of(*ORDERS, "semi_greedy")  # semi_greedy: the paper's advantage-ranked order
+    entropy_coef: float = bounded(NONNEGATIVE)
+    trace_clip: float = bounded(POSITIVE)
+    preceding_clip_ratio: float = bounded(OPEN_UNIT)
+    adaptive_clip_weight: float = bounded(UNIT)
+
+
+@settings
+@dataclass(frozen=True)
+class MADPOSettings(AlgoSettings):
+    name = "madpo"
+    order: str = one_of(*ORDERS)
+    entropy_coef: float = bounded(NONNEGATIVE)
+    incentive: str = one_of(*INCENTIVES)
+    lam: float = bounded(UNIT)
+    sigma: float = bounded(POSITIVE)
+    divergence_samples: int = bounded(Bound(integer=True, low=2))  # a kernel estimate needs two samples
+    kernel_actions: str = one_of(*KERNEL_ACTIONS)
+    runaway_factor: float = bounded(POSITIVE)
+
+
+@settings
+@dataclass(frozen=True)
+class ReleasedMADPOSettings(AlgoSettings):
+    name = "madpo_released"
+    order: str = one_of(*ORDERS)
+    entropy_coef: float = bounded(NONNEGATIVE)
+    lam: float = bounded(UNIT)
+    sigma: float = bounded(POSITIVE)
+    div_coef: float = bounded(POSITIVE)
+    divergence_samples: int = bounded(Bound(integer=True, low=2))
