@@ -63,10 +63,10 @@ reproduce-fig4: install  ## Paper Fig. 4: sweeps/mujoco_main.yaml (BUDGET=smoke|
 
 SLURM_DIR ?= /tmp/madpo-slurm
 slurm-up: install  ## Local one-node Slurm cluster under SLURM_DIR (root; scripts/slurm_install.sh first); prints SLURM_CONF
-	$(PY) -m harness.slurm_cluster up $(SLURM_DIR)
+	$(PY) tests/slurm_cluster.py up $(SLURM_DIR)
 
 slurm-down:  ## Stop the cluster under SLURM_DIR by its recorded process ids
-	$(PY) -m harness.slurm_cluster down $(SLURM_DIR)
+	$(PY) tests/slurm_cluster.py down $(SLURM_DIR)
 
 clean:  ## Remove caches (keeps results/ and reports/)
 	rm -rf .pytest_cache .ruff_cache $$(find . -name __pycache__ -not -path './.venv/*')

@@ -6,19 +6,21 @@ import math
 
 import pytest
 import torch
+from gaussian_closed_forms import (
+    LinearGaussianPolicy,
+    conditional_cs_limit,
+    gaussian_cs_divergence,
+    gaussian_renyi2_entropy,
+    smoothed_gaussian_cs_divergence,
+)
 
 from madpo.divergence import (
-    LinearGaussianPolicy,
     conditional_cs_divergence,
     conditional_cs_divergences,
-    conditional_cs_limit,
     eq11_reference,
-    gaussian_cs_divergence,
     gaussian_entropy,
     gaussian_gram,
     gaussian_kl,
-    gaussian_renyi2_entropy,
-    smoothed_gaussian_cs_divergence,
     squared_distances,
     state_grams,
     subsample_indices,

@@ -1,4 +1,4 @@
-"""The slurm executor against a real single-node Slurm cluster on localhost (harness/slurm_cluster.py).
+"""The slurm executor against a real single-node Slurm cluster on localhost (tests/slurm_cluster.py).
 
 The cluster (munged, mariadb, slurmdbd, slurmctld, slurmd) is brought up once per session; the tests are
 skipped, with the reason, only when Slurm is not installed and cannot be installed here. Each sweep trains
@@ -16,6 +16,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from slurm_cluster import (
+    TEMP_PREFIX,
+    Daemon,
+    LocalSlurmCluster,
+    SlurmClusterError,
+    _process_start_ticks,
+    ensure_installed,
+    local_cluster,
+    stop_abandoned_clusters,
+)
 from typer.testing import CliRunner
 
 from harness import runstate
@@ -38,16 +48,6 @@ from harness.executors.slurm import (
     task_states,
 )
 from harness.runlog import read_run
-from harness.slurm_cluster import (
-    TEMP_PREFIX,
-    Daemon,
-    LocalSlurmCluster,
-    SlurmClusterError,
-    _process_start_ticks,
-    ensure_installed,
-    local_cluster,
-    stop_abandoned_clusters,
-)
 
 STEPS_PER_ITERATION = 100  # train.n_envs=2 x train.rollout_steps=50
 TINY = {"train.n_envs": 2, "train.rollout_steps": 50}
@@ -164,7 +164,7 @@ def test_cluster_daemons_listen_on_loopback_only(slurm_cluster: LocalSlurmCluste
 def test_cluster_refuses_a_used_directory_and_a_bad_record(tmp_path: Path, slurm_cluster: object) -> None:
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "something").write_text("x")
-    from harness.slurm_cluster import start_local_cluster
+    from slurm_cluster import start_local_cluster
 
     with pytest.raises(SlurmClusterError, match="not empty"):
         start_local_cluster(tmp_path / "busy")
@@ -201,7 +201,7 @@ def test_abandoned_clusters_are_stopped_by_their_recorded_ids_and_others_are_lef
 
 
 def test_without_root_the_cluster_says_why(monkeypatch: pytest.MonkeyPatch) -> None:
-    import harness.slurm_cluster as slurm_cluster
+    import slurm_cluster
 
     monkeypatch.setattr(slurm_cluster.os, "geteuid", lambda: 1000)
     monkeypatch.setattr(slurm_cluster, "missing_binaries", lambda: ["slurmd", "munged"])

@@ -7,8 +7,8 @@ Every daemon runs in the foreground as a child we started; its process id and st
 <root>/daemons.json, and `stop` signals exactly those processes (never by name), so a cluster started by hand
 can be stopped from another shell:
 
-    python -m harness.slurm_cluster up /tmp/madpo-slurm     # prints `export SLURM_CONF=...`
-    python -m harness.slurm_cluster down /tmp/madpo-slurm   # and removes the directory
+    python tests/slurm_cluster.py up /tmp/madpo-slurm     # prints `export SLURM_CONF=...`
+    python tests/slurm_cluster.py down /tmp/madpo-slurm   # and removes the directory
 """
 
 from __future__ import annotations
@@ -309,7 +309,7 @@ def _spawn(
 
 def _slurm_conf(root: Path, ports: dict[str, int], munge_socket: Path, cpus: int) -> str:
     host = socket.gethostname().split(".")[0]
-    return f"""# Written by harness/slurm_cluster.py: a one-node cluster on 127.0.0.1 for madpo's tests.
+    return f"""# Written by tests/slurm_cluster.py: a one-node cluster on 127.0.0.1 for madpo's tests.
 ClusterName={CLUSTER_NAME}
 SlurmctldHost={host}(127.0.0.1)
 SlurmctldPort={ports["slurmctld"]}
@@ -358,7 +358,7 @@ PartitionName={PARTITION} Nodes=localhost Default=YES MaxTime=INFINITE State=UP
 
 
 def _slurmdbd_conf(root: Path, ports: dict[str, int], munge_socket: Path, db_password: str) -> str:
-    return f"""# Written by harness/slurm_cluster.py.
+    return f"""# Written by tests/slurm_cluster.py.
 AuthType=auth/munge
 AuthInfo=socket={munge_socket}
 DbdHost=localhost
@@ -558,7 +558,7 @@ def local_cluster(root: Path | None = None, cpus: int = 2) -> Iterator[LocalSlur
 
 
 def main(argv: list[str]) -> int:
-    usage = "usage: python -m harness.slurm_cluster up|down DIR [--cpus N]"
+    usage = "usage: python tests/slurm_cluster.py up|down DIR [--cpus N]"
     if len(argv) < 2 or argv[0] not in ("up", "down"):
         print(usage, file=sys.stderr)
         return 2
@@ -569,7 +569,7 @@ def main(argv: list[str]) -> int:
             started = time.monotonic()
             cluster = start_local_cluster(root, cpus=cpus)
             print(f"slurm cluster up in {time.monotonic() - started:.1f} s under {cluster.root}")
-            print(f"logs in {cluster.root / 'log'}; stop with: python -m harness.slurm_cluster down {root}")
+            print(f"logs in {cluster.root / 'log'}; stop with: python tests/slurm_cluster.py down {root}")
             print(f"export SLURM_CONF={cluster.slurm_conf}")
         else:
             LocalSlurmCluster.load(root).stop(remove_root=True)
