@@ -269,11 +269,17 @@ def effective_status(state: dict[str, Any], locked: bool) -> str:
     return state["status"]
 
 
-def cell_dirs(sweep_dir: Path) -> list[Path]:
-    """Every cell directory under a sweep directory (those with a state record), sorted by name."""
+def cell_dirs(sweep_dir: Path, with_log_only: bool = False) -> list[Path]:
+    """Every cell directory under a sweep directory (those with a state record), sorted by name.
+
+    `with_log_only` also counts directories that hold a run log but no state record (a run whose state
+    was lost, or a log copied in by hand): the report reads what such a log says about its run."""
     if not sweep_dir.is_dir():
         return []
-    return sorted(p.parent for p in sweep_dir.glob(f"*/{STATE_FILE}"))
+    found = {p.parent for p in sweep_dir.glob(f"*/{STATE_FILE}")}
+    if with_log_only:
+        found.update(p.parent for p in sweep_dir.glob(f"*/{LOG_FILE}"))
+    return sorted(found)
 
 
 # A sweep directory: the sweep file as run, and the cell ids of its last expansion.

@@ -25,17 +25,13 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from harness.runstate import read_grid
+from harness.report.studies import STUDY_KEYS
+from harness.runstate import CONFIG_FILE, LOG_FILE, STATE_FILE, cell_dirs, read_grid
 from madpo import metrics
 from madpo.sink import TOPIC_ITERATION
 
-STATE_FILE = "state.json"
-LOG_FILE = "run.mcap"
-CONFIG_FILE = "config.yaml"
 # Override keys that name the cell rather than change the algorithm.
 IDENTITY_KEYS = frozenset({"algo", "env", "seed", "budget"})
-# Resolved-config values a study can vary (kept per run so defaults count as a value too).
-STUDY_KEYS = ("algo.incentive", "algo.lam", "algo.sigma", "algo.order")
 RETURN_METRIC = "episode/" + metrics.RETURN
 EVAL_METRIC = metrics.EVAL_RETURN  # the eval topic's fields already carry its name: "eval/return"
 METRICS = ("eval", "train")  # what a report's returns are: deterministic evaluations, or training episodes
@@ -150,14 +146,6 @@ def find_sweeps(results_dir: Path) -> list[str]:
     if not results_dir.is_dir():
         raise ReportDataError(f"results directory {results_dir} does not exist")
     return sorted(p.name for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
-
-
-def _cell_dirs(sweep_dir: Path) -> list[Path]:
-    return sorted(
-        p
-        for p in sweep_dir.iterdir()
-        if p.is_dir() and ((p / STATE_FILE).exists() or (p / LOG_FILE).exists())
-    )
 
 
 def _load_config(cell_dir: Path, metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
@@ -368,7 +356,7 @@ def load_sweeps(results_dir: Path, sweeps: list[str]) -> ReportData:
         if not sweep_dir.is_dir():
             known = ", ".join(find_sweeps(results_dir)) if results_dir.is_dir() else "none"
             raise ReportDataError(f"sweep {sweep!r} not found in {results_dir} (sweeps there: {known})")
-        found = _cell_dirs(sweep_dir)
+        found = cell_dirs(sweep_dir, with_log_only=True)
         grid = read_grid(sweep_dir)
         on_disk = {p.name for p in found}
         missing += [
