@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from harness.report import stats
-from harness.report.synthetic import write_sweep
 from madpo.envs.catalog import MAMUJOCO_SCENARIOS
 
 ALGORITHMS = ("madpo", "happo", "hatrpo", "mappo", "a2po")
 SEEDS = (1, 2, 3, 4, 5)
 GOAL_S = 60.0
+TESTS = Path(__file__).resolve().parent.parent / "tests"  # holds synthetic_sweeps.py, test scaffolding
 
 
 def rliable_side_by_side(reps: int = stats.AGGREGATE_REPS) -> tuple[float, float, float]:
@@ -67,6 +67,9 @@ def rliable_side_by_side(reps: int = stats.AGGREGATE_REPS) -> tuple[float, float
 
 
 def main() -> None:
+    sys.path.insert(0, str(TESTS))
+    from synthetic_sweeps import write_sweep
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=500, help="points per run")
     parser.add_argument("--keep", type=Path, default=None, help="keep the results and report here")

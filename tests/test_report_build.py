@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic_sweeps import STEPS_PER_ITERATION, write_run
 from typer.testing import CliRunner
 
 from harness.cli import app
 from harness.report import figures, stats
 from harness.report.build import ReportError, ReportOptions, build_report
-from harness.report.synthetic import STEPS_PER_ITERATION, write_run
 
 ALGOS = ("madpo", "happo", "mappo")
 TASKS = ("Ant-2x4", "HalfCheetah-6x1", "Walker2d-2x3", "Humanoid-17x1")

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic_sweeps import STEPS_PER_ITERATION, write_run
 
 from harness.report import load, normalize
 from harness.report.load import Curve, RunRecord
-from harness.report.synthetic import STEPS_PER_ITERATION, write_run
 
 
 def _run(cell: str = "c") -> RunRecord:

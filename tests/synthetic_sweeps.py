@@ -1,5 +1,5 @@
 """Synthetic sweeps written as real run directories (state.json, config.yaml, run.mcap through
-McapSink), for the report's tests and `make bench-report`. Nothing here is used for real results.
+McapSink), for the report's tests and `make bench-report` (benchmarks/bench_report.py).
 
 Each run's return rises from the scenario's random return towards a share (`skill`) of its reference
 return, with seeded noise, so different algorithms differ in a known direction.
@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from harness.report.normalize import load_reference_scores
+from harness.runstate import CONFIG_FILE, LOG_FILE, STATE_FILE
 from madpo import metrics
 from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION
 
@@ -67,7 +68,7 @@ def write_run(
         "budget": {"name": "synthetic", "total_steps": budget},
     }
     config_yaml = yaml.safe_dump(config, sort_keys=True)
-    (cell_dir / "config.yaml").write_text(config_yaml)
+    (cell_dir / CONFIG_FILE).write_text(config_yaml)
     state = {
         "cell_id": cell,
         "sweep": sweep_dir.name,
@@ -79,8 +80,8 @@ def write_run(
         "attempts": 1,
         "error_tail": None,
     }
-    (cell_dir / "state.json").write_text(json.dumps(state))
-    sink = McapSink(cell_dir / "run.mcap")
+    (cell_dir / STATE_FILE).write_text(json.dumps(state))
+    sink = McapSink(cell_dir / LOG_FILE)
     sink.set_metadata("config", {"yaml": config_yaml})
     sink.set_metadata(
         "cell",
