@@ -1,7 +1,8 @@
 """`madpo report`: the paper's figures and tables, with rliable statistics, from sweeps' run logs.
 
 load.py reads runs into a tidy table and aligns curves; stats.py bootstraps; normalize.py scores;
-figures.py and tables.py draw and write; build.py decides what applies and writes reports/<name>/.
+figures.py and tables.py draw and write; studies.py lists the studies; context.py holds what the sections
+share and sections/ has one module per report section; build.py runs them and writes reports/<name>/.
 """
 
 # The choices `madpo report` offers; here, so that the command line lists them without importing pandas,

@@ -1,4 +1,4 @@
-"""Matplotlib figures of the report. Each function returns a Figure; build.py saves it as PNG and PDF.
+"""Matplotlib figures of the report. Each function returns a Figure; context.py saves it as PNG and PDF.
 
 Every figure takes already computed estimates (harness/report/stats.py), so what is drawn is exactly
 what the tables print.

@@ -1,0 +1,59 @@
+"""The coverage section: how many runs each cell (algorithm x task x overrides) has and how far they got,
+with a warning for cells with fewer than MIN_RUNS runs, and coverage_curves.csv, the runs reaching each
+step of every curve panel drawn before it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from harness.report import tables
+from harness.report.context import ReportContext
+from harness.report.labels import label_of
+from harness.report.load import RunRecord
+
+MIN_RUNS = 5  # rliable's advice and the paper's seed count: fewer runs per cell gets a warning
+
+
+def coverage(ctx: ReportContext) -> None:
+    rows = []
+    cells: dict[tuple[str, str, str], list[RunRecord]] = {}
+    for r in ctx.data.runs:
+        cells.setdefault(
+            (label_of(r.algorithm), r.scenario, r.overrides_json if r.variant_overrides else ""), []
+        ).append(r)
+    for (label, scenario, overrides), members in sorted(cells.items()):
+        with_curve = [ctx.curves[r.key] for r in members if r.key in ctx.curves]
+        finished = [c for c in with_curve if np.isfinite(ctx.final(c))]
+        rows.append(
+            {
+                "algorithm": label,
+                "task": scenario,
+                "overrides": overrides or "-",
+                "runs": len(members),
+                "with returns": len(with_curve),
+                "finished": len(finished),
+                "logs recovered": sum(1 for r in members if r.problem),
+                "last step (min-max)": (
+                    f"{min(c.logged_to for c in with_curve):.0f}-{max(c.logged_to for c in with_curve):.0f}"
+                )
+                if with_curve
+                else "-",
+            }
+        )
+        if len(members) < MIN_RUNS:
+            ctx.warn(
+                f"{label} on {scenario}{' ' + overrides if overrides else ''}: {len(members)} runs, fewer "
+                f"than {MIN_RUNS}; its confidence intervals are unreliable"
+            )
+    ctx.save_table(
+        tables.Table(
+            "table_runs",
+            "Runs per cell",
+            "Every run found, by algorithm, task and overrides: runs with logged returns, runs that reached "
+            "the final step, logs recovered from damage or truncation, and the range of last steps.",
+            pd.DataFrame(rows),
+        )
+    )
+    if ctx.coverage:
+        pd.concat(ctx.coverage, ignore_index=True).to_csv(ctx.out / "coverage_curves.csv", index=False)
