@@ -470,3 +470,14 @@ def test_sweeps_that_differ_only_in_budget_are_kept_apart(tmp_path: Path) -> Non
     # each is finished at its own budget: none is left out as stopped early
     assert finals["HAPPO (4e4 steps)_n"].item() == 2 and finals["HAPPO (8e4 steps)_n"].item() == 2
     assert not any("did not reach" in w for w in result.warnings)
+
+
+def test_any_number_of_arms_gets_colours_and_algorithms_keep_theirs() -> None:
+    from harness.report.figures import ALGORITHM_COLORS, colors_for
+
+    labels = ["happo", "MADPO", *(f"MADPO σ={s}" for s in range(40))]  # e.g. a σ map with many arms
+    colours = colors_for(labels)
+    assert colours["happo"] == ALGORITHM_COLORS["happo"] and colours["MADPO"] == ALGORITHM_COLORS["madpo"]
+    others = [colours[label] for label in labels[2:]]
+    assert not set(others) & set(ALGORITHM_COLORS.values())
+    assert len(set(others[:14])) == 14  # distinct until the palette runs out, then reused

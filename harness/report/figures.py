@@ -6,6 +6,7 @@ what the tables print.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,8 +32,12 @@ _EXTRA_COLORS = ["#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79
 
 
 def colors_for(labels: list[str]) -> dict[str, str]:
-    """Algorithm names keep their colour everywhere; other labels (study values) take distinct ones."""
-    out, extra = {}, iter(_EXTRA_COLORS * 4)
+    """Algorithm names keep their colour everywhere; other labels (study values) take distinct ones, then
+    tab20's, then the same again (a report may compare any number of arms)."""
+    tab20 = [matplotlib.colors.to_hex(c) for c in matplotlib.colormaps["tab20"].colors]
+    taken = set(ALGORITHM_COLORS.values())
+    palette = list(dict.fromkeys(c for c in _EXTRA_COLORS + tab20 if c not in taken))
+    out, extra = {}, itertools.cycle(palette)
     for label in labels:
         out[label] = ALGORITHM_COLORS.get(label.lower()) or next(extra)
     return out
