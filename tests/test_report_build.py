@@ -58,6 +58,9 @@ def test_every_figure_renders_with_its_panels_and_legend(main_report) -> None:
     assert fig4["legend"] == LEGEND
     fig2 = result.contents["fig2_task_curves"]
     assert fig2["panels"] == list(TASKS) and fig2["legend"] == LEGEND
+    # the run that failed part-way is drawn up to its failure and marked there, in its task and the IQMs
+    assert fig2["failed_marks"] == [1, 0, 0, 0]
+    assert fig4["failed_marks"] == [1, 1, 0, 0]
     assert result.contents["fig_aggregates"]["panels"] == list(stats.AGGREGATE_NAMES)
     assert result.contents["fig_improvement"]["panels"] == ["P(A > X)"]
     assert result.contents["fig_profiles"]["legend"] == LEGEND

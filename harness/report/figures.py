@@ -31,6 +31,9 @@ ALGORITHM_COLORS = {
 _EXTRA_COLORS = ["#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939", "#843c39"]
 
 
+FAILED_MARK = "failed-run-end"  # the gid of the x markers at the end of runs that failed part-way
+
+
 def colors_for(labels: list[str]) -> dict[str, str]:
     """Algorithm names keep their colour everywhere; other labels (study values) take distinct ones, then
     tab20's, then the same again (a report may compare any number of arms)."""
@@ -52,6 +55,8 @@ class CurvePanel:
     lines: dict[str, Estimate]
     note: str = ""  # e.g. how many runs reach the end
     runs: dict[str, np.ndarray] = field(default_factory=dict)  # label -> runs reaching each step
+    # label -> (env step, value) of the last logged point of each run that failed part-way
+    failures: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
 
 
 def _grid(n: int, max_cols: int) -> tuple[int, int]:
@@ -71,6 +76,9 @@ def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols:
             color = colors[label]
             ax.plot(panel.steps, est.point, color=color, lw=1.6, label=label)
             ax.fill_between(panel.steps, est.low, est.high, color=color, alpha=0.2, lw=0)
+            if panel.failures.get(label):
+                xs, ys = zip(*panel.failures[label], strict=True)
+                ax.plot(xs, ys, ls="none", marker="x", ms=6, mew=1.6, color=color, gid=FAILED_MARK)
         ax.set_title(panel.title, fontsize=10)
         ax.set_xlabel("environment steps")
         ax.set_ylabel(ylabel, fontsize=8)
@@ -204,7 +212,7 @@ def sensitivity_figure(
 
 def describe(fig: Figure) -> dict[str, list]:
     """What a figure shows: visible panel titles, legend entries, and per panel the number of drawn
-    lines and bars holding finite data (for the report's summary and its tests)."""
+    lines and bars holding finite data and of failed runs marked (for the report's summary and tests)."""
     axes = [ax for ax in fig.axes if ax.get_visible()]
     legends = [*fig.legends, *(ax.get_legend() for ax in axes if ax.get_legend() is not None)]
     drawn = []
@@ -215,6 +223,9 @@ def describe(fig: Figure) -> dict[str, list]:
         "panels": [ax.get_title() for ax in axes],
         "legend": [t.get_text() for legend in legends for t in legend.get_texts()],
         "artists": drawn,
+        "failed_marks": [
+            sum(len(ln.get_xdata()) for ln in ax.get_lines() if ln.get_gid() == FAILED_MARK) for ax in axes
+        ],
     }
 
 

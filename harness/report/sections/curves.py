@@ -33,7 +33,8 @@ def per_task_curves(ctx: ReportContext) -> None:
         f"{RETURNS[ctx.metric]}, raw (not normalised), of the runs without overrides, interpolated on a "
         f"{GRID_POINTS}-point step grid inside each run's own range (never extrapolated); line: mean over "
         f"runs, band: 95% stratified-bootstrap CI ({ctx.reps.curve} reps per point). Runs reaching each "
-        "point: coverage_curves.csv.",
+        "point: coverage_curves.csv. A run that failed part-way counts up to its failure, where an x "
+        "marks its last point.",
     )
 
 
@@ -73,5 +74,5 @@ def iqm_curves(ctx: ReportContext) -> None:
         f"{RETURNS[ctx.metric]}: IQM over all runs and tasks of the panel of the {ctx.normalizer.label}, "
         f"per step of a {GRID_POINTS}-point grid (runs interpolated inside their own range only); band: "
         f"95% stratified-bootstrap CI (rliable's resampling, {ctx.reps.curve} reps per point). Runs "
-        "reaching each point: coverage_curves.csv.",
+        "reaching each point: coverage_curves.csv; x: the last point of a run that failed part-way.",
     )

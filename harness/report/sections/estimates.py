@@ -75,11 +75,14 @@ def curve_panel(
     if not curves:
         return None
     grid = step_grid(curves, GRID_POINTS)
-    estimates, counts = {}, {}
+    estimates, counts, failures = {}, {}, {}
     for label, by_task in lines.items():
         present = [t for t in tasks if by_task.get(t)]
         if not present:
             continue
+        failures[label] = [
+            _last_point(ctx, c, normalised) for t in present for c in by_task[t] if c.run.status == "failed"
+        ]
         scores = _curve_matrix(ctx, by_task, present, grid, normalised)
         estimates[label] = stats.interval_estimate(scores, statistic, ctx.reps.curve, ctx.options.seed)
         reaching = np.sum(~np.isnan(scores), axis=(0, 1))
@@ -95,4 +98,10 @@ def curve_panel(
             f"{k}: {n} runs, {m} at the last step"
             for k, (n, m) in sorted(counts.items(), key=lambda kv: figures.label_order(kv[0]))
         )
-    return figures.CurvePanel(title, grid, estimates, note=note)
+    return figures.CurvePanel(title, grid, estimates, note=note, failures=failures)
+
+
+def _last_point(ctx: ReportContext, curve: Curve, normalised: bool) -> tuple[float, float]:
+    """Where a curve ends: its last step and value (normalised like the panel's lines)."""
+    value = np.array([curve.values[-1]])
+    return curve.last_step, float(ctx.normalizer(curve.run.scenario, value)[0] if normalised else value[0])
