@@ -41,7 +41,8 @@ def fitted_table(
     """A plain table whose values are never cut (ids get copied into paths and commands).
 
     When it is wider than `width`, the `optional` columns are left out, the first one first, until it fits
-    or none is left (then it runs over): a narrow terminal loses whole columns, never parts of values.
+    or none is left; then the gaps narrow to one space, and if that is still too wide it runs over: a
+    narrow terminal loses whole columns, never parts of values.
     """
     from rich.table import Table  # only for the commands that print one (`madpo --help` does not)
 
@@ -50,11 +51,15 @@ def fitted_table(
         name: max([cell_len(name), *(cell_len(_plain(row[i])) for row in rows)])
         for i, name in enumerate(header)
     }
+    def fits(gap: int) -> bool:
+        return sum(widths[c] for c in shown) + gap * (len(shown) - 1) <= width
+
     for name in optional:
-        if sum(widths[c] for c in shown) + TABLE_GAP * (len(shown) - 1) <= width:
+        if fits(TABLE_GAP):
             break
         shown.remove(name)
-    table = Table(box=None, pad_edge=False, header_style="bold", padding=(0, TABLE_GAP, 0, 0))
+    gap = TABLE_GAP if fits(TABLE_GAP) else 1
+    table = Table(box=None, pad_edge=False, header_style="bold", padding=(0, gap, 0, 0))
     for name in shown:
         # min_width: past the last optional column the table runs over rather than cut a value
         justify = "right" if name in right else "left"

@@ -15,11 +15,28 @@ from madpo.envs.catalog import MUJOCO_DEXHANDS_SCENARIOS
 from madpo.envs.dexhands import SCENARIOS, TASKS, DexHandsVecEnv, formulas
 from madpo.envs.dexhands.scene import COUPLING_TENDONS, HAND_PREFIXES, build_model, hand_asset_dir
 
-OVER, UNDERARM, ABREAST = MUJOCO_DEXHANDS_SCENARIOS
-# (state dim, agent obs dim, action dim per agent) of the original tasks' full_state observations.
-DIMS = {OVER: (398, 211, 20), UNDERARM: (422, 223, 26), ABREAST: (422, 223, 26)}
+(
+    OVER,
+    UNDERARM,
+    ABREAST,
+    OPEN_INWARD,
+    OPEN_OUTWARD,
+    CLOSE_INWARD,
+    CLOSE_OUTWARD,
+    BLOCK_STACK,
+    OVER2UNDERARM,
+) = MUJOCO_DEXHANDS_SCENARIOS
+THROW_TASKS = (OVER, UNDERARM, ABREAST)  # the egg starts on the throwing palm
+EGG_TASKS = (*THROW_TASKS, OVER2UNDERARM)
+DOORS = (OPEN_INWARD, OPEN_OUTWARD, CLOSE_INWARD, CLOSE_OUTWARD)
+# (state dim, agent obs dim, action dim per agent) of the original tasks' full_state observations
+# (BlockStack's buffer is 428 wide, its last 4 entries never written: see DIFFERENCES.md).
+DIMS = {OVER: (398, 211, 20), UNDERARM: (422, 223, 26), ABREAST: (422, 223, 26), OVER2UNDERARM: (422, 223, 26)}
+DIMS |= {door: (417, 218, 26) for door in DOORS} | {BLOCK_STACK: (424, 225, 26)}
 # Paper Table 4 (lambda, sigma) of the corresponding Isaac Gym task.
-TABLE_4 = {OVER: (0.2, 500.0), UNDERARM: (0.2, 1000.0), ABREAST: (0.2, 1000.0)}
+TABLE_4 = {OVER: (0.2, 500.0), UNDERARM: (0.2, 1000.0), ABREAST: (0.2, 1000.0), OVER2UNDERARM: (0.2, 1000.0)}
+TABLE_4 |= {OPEN_INWARD: (0.5, 500.0), CLOSE_INWARD: (0.5, 500.0), BLOCK_STACK: (0.2, 500.0)}
+TABLE_4 |= {OPEN_OUTWARD: (0.5, 1000.0), CLOSE_OUTWARD: (0.5, 1000.0)}
 
 
 def still_actions(venv: DexHandsVecEnv) -> list[np.ndarray]:
@@ -65,7 +82,7 @@ def test_isaac_names_keep_their_error_and_unknown_names_fail() -> None:
 
 
 # ----------------------------------------------------------------------------------------------- scene
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", EGG_TASKS)
 def test_scene_is_the_installed_hand_twice_with_coupling_tendons(name: str) -> None:
     model = build_model(TASKS[name])
     source = mujoco.MjSpec.from_file(str(hand_asset_dir() / "manipulate_egg.xml")).compile()
@@ -84,7 +101,7 @@ def test_scene_is_the_installed_hand_twice_with_coupling_tendons(name: str) -> N
     assert (model.body_gravcomp[hands] == 1.0).all() and model.body_gravcomp[egg] == 0.0
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("name", THROW_TASKS)
 def test_start_poses_put_the_egg_on_the_throwing_palm(name: str) -> None:
     venv = DexHandsVecEnv(name, n_envs=1, seed=0)
     venv.reset()
@@ -330,7 +347,7 @@ def test_main_sweep_is_three_ports_by_five_algorithms_by_five_seeds_with_tables_
     cells = expand(load_sweep("sweeps/dexhands_main.yaml"))
     assert sorted({(c.env, c.algo, c.seed) for c in cells}) == sorted(
         (env, algo, seed)
-        for env in SCENARIOS
+        for env in THROW_TASKS
         for algo in ("happo", "mappo", "hatrpo", "a2po", "madpo")
         for seed in range(1, 6)
     )

@@ -40,6 +40,12 @@ MUJOCO_DEXHANDS_SCENARIOS: tuple[str, ...] = (
     "MuJoCo-ShadowHandOver",
     "MuJoCo-ShadowHandCatchUnderarm",
     "MuJoCo-ShadowHandCatchAbreast",
+    "MuJoCo-ShadowHandDoorOpenInward",
+    "MuJoCo-ShadowHandDoorOpenOutward",
+    "MuJoCo-ShadowHandDoorCloseInward",
+    "MuJoCo-ShadowHandDoorCloseOutward",
+    "MuJoCo-ShadowHandBlockStack",
+    "MuJoCo-ShadowHandCatchOver2Underarm",
 )
 
 

@@ -1,12 +1,16 @@
 """Bi-DexHands tasks (PKU-MARL/DexterousHands) ported to MuJoCo, without Isaac Gym.
 
-`MuJoCo-ShadowHandOver`, `MuJoCo-ShadowHandCatchUnderarm` and `MuJoCo-ShadowHandCatchAbreast`: two Shadow
-Hands (gymnasium-robotics' installed model, assembled with mujoco.MjSpec) and the egg. Two agents, one per
-hand. Every deliberate difference from the original is listed in DIFFERENCES.md beside this file.
+Two Shadow Hands (gymnasium-robotics' installed model, assembled with mujoco.MjSpec), two agents, one per
+hand, and the task's objects: the egg (`MuJoCo-ShadowHandOver`, `-CatchUnderarm`, `-CatchAbreast`,
+`-CatchOver2Underarm`), a double door built from primitives (`-DoorOpenInward`, `-DoorOpenOutward`,
+`-DoorCloseInward`, `-DoorCloseOutward`) or two blocks on a table (`-BlockStack`). Every deliberate
+difference from the original is listed in DIFFERENCES.md beside this file.
 """
 
 from __future__ import annotations
 
+# Each task kind's module registers its vector env with DexHandsVecEnv on import.
+from madpo.envs.dexhands import blocks, doors  # noqa: F401
 from madpo.envs.dexhands.scene import TASKS
 from madpo.envs.dexhands.vec_env import DexHandsVecEnv
 

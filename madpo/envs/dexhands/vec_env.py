@@ -20,6 +20,7 @@ from madpo.envs.dexhands.scene import (
     HAND_PREFIXES,
     SUBSTEPS,
     TASKS,
+    EggTaskSpec,
     TaskSpec,
     build_model,
 )
@@ -35,8 +36,11 @@ AGENT_NAMES = ("right_hand", "left_hand")
 BASE_ACTION_NAMES = ("force_x", "force_y", "force_z", "torque_x", "torque_y", "torque_z")
 N_HAND_DOFS = 24
 N_FINGERTIP_OBS = 13 * len(FINGERTIPS) + 6 * len(FINGERTIPS)  # states + force/torque readings
-TAIL_DIM = 24  # object pose 7, linear velocity 3, angular velocity 3, goal pose 7, rotation difference 4
 OBS_MODES = ("local", "global")
+# The original's hand centre (palm frame + (0, -0.02, 0.08)) and fingertip points (distal frame + (0, 0,
+# 0.02)), which the door and block tasks reward and observe.
+PALM_CENTRE_OFFSET = np.array([0.0, -0.02, 0.08])
+FINGERTIP_OFFSET = np.array([0.0, 0.0, 0.02])
 
 
 class DexHandsVecEnv:
@@ -46,7 +50,25 @@ class DexHandsVecEnv:
     tail; "global": each agent sees the full observation plus a one-hot agent id. The critic's `state` is
     the full observation (the original's single-agent observation) in both modes. `agent_obsk` is accepted
     for the make_vec_env signature and unused. `max_episode_steps` None means the task's own length.
+
+    This class holds what all tasks share (hands, actions, stepping, observation layout, checkpoints);
+    `DexHandsVecEnv(name)` builds the subclass for the task's kind of TaskSpec, which adds the objects:
+    their indices, reset, observation tail, reward, success and termination.
     """
+
+    tail_dim: int  # the task's observation tail after the two hand blocks
+    _kinds: dict[type[TaskSpec], type[DexHandsVecEnv]] = {}
+
+    def __init_subclass__(cls, spec_type: type[TaskSpec], **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        DexHandsVecEnv._kinds[spec_type] = cls
+
+    def __new__(cls, name: str, *args: Any, **kwargs: Any) -> DexHandsVecEnv:
+        if name not in TASKS:
+            raise ValueError(f"unknown MuJoCo Shadow Hand task {name!r}; known: {', '.join(TASKS)}")
+        if cls is DexHandsVecEnv:
+            cls = DexHandsVecEnv._kinds[type(TASKS[name])]
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -57,8 +79,6 @@ class DexHandsVecEnv:
         seed: int = 0,
         max_episode_steps: int | None = None,
     ) -> None:
-        if name not in TASKS:
-            raise ValueError(f"unknown MuJoCo Shadow Hand task {name!r}; known: {', '.join(TASKS)}")
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {', '.join(OBS_MODES)}, got {obs_mode!r}")
         self.task: TaskSpec = TASKS[name]
@@ -77,8 +97,10 @@ class DexHandsVecEnv:
 
         n_actions = 26 if self.task.free_base else 20
         self.hand_obs_dim = 3 * N_HAND_DOFS + N_FINGERTIP_OBS + (6 if self.task.free_base else 0) + n_actions
-        self.state_dim = 2 * self.hand_obs_dim + TAIL_DIM
-        agent_dim = self.hand_obs_dim + TAIL_DIM if obs_mode == "local" else self.state_dim + self.n_agents
+        self.state_dim = 2 * self.hand_obs_dim + self.tail_dim
+        agent_dim = (
+            self.hand_obs_dim + self.tail_dim if obs_mode == "local" else self.state_dim + self.n_agents
+        )
         self.obs_dims = [agent_dim, agent_dim]
         self.act_dims = [n_actions, n_actions]
         self.act_low = [np.full(n_actions, -CLIP_ACTIONS, dtype=np.float32) for _ in range(2)]
@@ -89,7 +111,7 @@ class DexHandsVecEnv:
             base + [self.model.joint(j).name.removeprefix(prefix) for j in self._actuated_joints[h]]
             for h, prefix in enumerate(HAND_PREFIXES)
         ]
-        # Hand 0 holds the egg at the start and throws, hand 1 catches: the thrower acts first.
+        # Hand 0 acts first: it throws the egg, and places the base block of the stack.
         self.default_order = [0, 1]
         self.specialization_order = [0, 1]
 
@@ -99,8 +121,7 @@ class DexHandsVecEnv:
         self.successes = np.zeros(n, dtype=bool)  # the original's sticky per-episode success flag
         self.last_step_successes = np.zeros(n, dtype=bool)  # flags at the end of the last step, before resets
         self._actions = np.zeros((n, 2, n_actions), dtype=np.float64)
-        self._goal_pos = np.zeros((n, 3))
-        self._goal_rot = np.zeros((n, 4))  # xyzw
+        self._init_task_state()
         self._batch = {key: np.zeros((n, *shape)) for key, shape in self._batch_shapes().items()}
         self._state_size = mujoco.mj_stateSize(self.model, PHYSICS_STATE)
         self.seed(seed)
@@ -148,10 +169,6 @@ class DexHandsVecEnv:
         self._mount_bodies = np.array([m.body(f"{p}robot0:hand mount").id for p in HAND_PREFIXES])
         self._forearm_bodies = np.array([m.body(f"{p}robot0:forearm").id for p in HAND_PREFIXES])
         self._palm_bodies = np.array([m.body(f"{p}robot0:palm").id for p in HAND_PREFIXES])
-        self._egg_body = m.body(f"{EGG_PREFIX}object").id
-        egg_joint = m.body_jntadr[self._egg_body]
-        self._egg_qpos = int(m.jnt_qposadr[egg_joint])
-        self._goal_mocap = int(m.body_mocapid[m.body("goal").id])
         self._sensor_adr = np.array(
             [
                 [
@@ -166,6 +183,7 @@ class DexHandsVecEnv:
             dtype=np.int64,
         ).reshape(2, -1)
         self._body_root = m.body_rootid.copy()
+        self._index_task()
 
     def _batch_shapes(self) -> dict[str, tuple[int, ...]]:
         m = self.model
@@ -195,20 +213,12 @@ class DexHandsVecEnv:
 
     def _reset_copy(self, i: int) -> None:
         task, m, d = self.task, self.model, self.datas[i]
-        # As many numbers as the original draws: 4 for the goal, 2 x 24 + 5 for the egg and the hands.
+        # As many numbers as the original draws: 4 for the goal, 2 x 24 + 5 for the object and the hands.
         rng = self._rngs[i]
         goal_rand = rng.uniform(-1.0, 1.0, size=4)
         rand = rng.uniform(-1.0, 1.0, size=2 * N_HAND_DOFS + 5)
         mujoco.mj_resetData(m, d)
-        self._goal_pos[i] = np.add(task.object_start, task.goal_offset)
-        self._goal_rot[i] = formulas.randomize_rotation(goal_rand[:1], goal_rand[1:2])[0]
-        d.mocap_pos[self._goal_mocap] = self._goal_pos[i]
-        d.mocap_quat[self._goal_mocap] = formulas.xyzw_to_wxyz(self._goal_rot[i])
-        # The egg's body frame sits at the object start (qpos holds the free joint's offset from it).
-        start = np.asarray(task.object_start)
-        d.qpos[self._egg_qpos : self._egg_qpos + 3] = start + task.reset_position_noise * rand[0:3]
-        object_rot = formulas.randomize_rotation(rand[3:4], rand[4:5])[0]
-        d.qpos[self._egg_qpos + 3 : self._egg_qpos + 7] = formulas.xyzw_to_wxyz(object_rot)
+        self._reset_task(i, goal_rand, rand[:5])
         span = self._dof_upper - self._dof_lower
         # The original's delta (lower + span * U(-1, 1)), the same for both hands.
         hand_pos = task.reset_dof_pos_noise * (self._dof_lower + span * rand[5 : 5 + N_HAND_DOFS])
@@ -274,19 +284,8 @@ class DexHandsVecEnv:
         self._gather(range(self.n_envs))
         self._progress += 1
         full = self._full_obs()
-        reward, goal_dist = formulas.hand_reward(
-            self._object_pos(),
-            self._object_rot(),
-            self._goal_pos,
-            self._goal_rot,
-            self.task.dist_reward_scale,
-        )
-        self.successes |= goal_dist < self.task.success_distance
-        terminated = self._object_pos()[:, 2] <= self.task.fall_height
-        if self.task.palm_anchors is not None:
-            palms = self._batch["xpos"][:, self._palm_bodies]
-            drift = np.linalg.norm(palms - np.asarray(self.task.palm_anchors), axis=-1)
-            terminated |= (drift >= self.task.palm_drift).any(axis=1)
+        reward, succeeded, terminated = self._evaluate()
+        self.successes |= succeeded
         truncated = (self._progress >= self.max_episode_steps) & ~terminated
         self._episode_return += reward
         self.last_step_successes = self.successes.copy()
@@ -334,11 +333,22 @@ class DexHandsVecEnv:
             b["subtree_com"][i] = d.subtree_com
             b["sensordata"][i] = d.sensordata
 
-    def _object_pos(self) -> np.ndarray:
-        return self._batch["xpos"][:, self._egg_body]
+    def _body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """World position and xyzw quaternion of one body in every copy."""
+        return self._batch["xpos"][:, body], formulas.wxyz_to_xyzw(self._batch["xquat"][:, body])
 
-    def _object_rot(self) -> np.ndarray:
-        return formulas.wxyz_to_xyzw(self._batch["xquat"][:, self._egg_body])
+    def _hand_points(self, h: int) -> tuple[np.ndarray, np.ndarray]:
+        """Hand h's centre point [n, 3] and five fingertip points [n, 5, 3], as the original reads them."""
+        b = self._batch
+        palm = self._palm_bodies[h]
+        centre = formulas.offset_point(
+            b["xpos"][:, palm], formulas.wxyz_to_xyzw(b["xquat"][:, palm]), PALM_CENTRE_OFFSET
+        )
+        tips = self._tip_bodies[h]
+        tip_points = formulas.offset_point(
+            b["xpos"][:, tips], formulas.wxyz_to_xyzw(b["xquat"][:, tips]), FINGERTIP_OFFSET
+        )
+        return centre, tip_points
 
     def _com_velocity(self, bodies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World-frame (linear at the body's centre of mass, angular) velocity of each body."""
@@ -363,26 +373,14 @@ class DexHandsVecEnv:
         ]
         if self.task.free_base:
             mount = self._mount_bodies[h]
-            parts.append(b["xpos"][:, mount])
+            parts.append(self._base_position(h))
             parts.append(formulas.euler_xyz(formulas.wxyz_to_xyzw(b["xquat"][:, mount])))
         parts.append(self._actions[:, h])
         return np.concatenate(parts, axis=-1)
 
-    def _tail(self) -> np.ndarray:
-        lin, ang = self._com_velocity(np.array([self._egg_body]))
-        object_rot = self._object_rot()
-        return np.concatenate(
-            [
-                self._object_pos(),
-                object_rot,
-                lin[:, 0],
-                VEL_OBS_SCALE * ang[:, 0],
-                self._goal_pos,
-                self._goal_rot,
-                formulas.quat_mul(object_rot, formulas.quat_conjugate(self._goal_rot)),
-            ],
-            axis=-1,
-        )
+    def _base_position(self, h: int) -> np.ndarray:
+        """The base position in hand h's block: the hand's root (the mount), as the Catch tasks observe it."""
+        return self._batch["xpos"][:, self._mount_bodies[h]]
 
     def _full_obs(self) -> np.ndarray:
         full = np.concatenate([self._hand_block(0), self._hand_block(1), self._tail()], axis=-1)
@@ -411,8 +409,7 @@ class DexHandsVecEnv:
             "episode_return": self._episode_return.copy(),
             "successes": self.successes.copy(),
             "actions": self._actions.copy(),
-            "goal_pos": self._goal_pos.copy(),
-            "goal_rot": self._goal_rot.copy(),
+            **{key: value.copy() for key, value in self._task_state().items()},
             "copy_seeds": list(self.copy_seeds),
             "needs_reset": self._needs_reset,
         }
@@ -425,8 +422,7 @@ class DexHandsVecEnv:
             "episode_return": self._episode_return.shape,
             "successes": self.successes.shape,
             "actions": self._actions.shape,
-            "goal_pos": self._goal_pos.shape,
-            "goal_rot": self._goal_rot.shape,
+            **{key: value.shape for key, value in self._task_state().items()},
         }
         check_saved(state, self.name, self.n_envs, shapes)
         # Derived quantities (positions, sensors) as they were after the step that produced this state.
@@ -435,12 +431,108 @@ class DexHandsVecEnv:
         self._episode_return[:] = state["episode_return"]
         self.successes[:] = state["successes"]
         self._actions[:] = state["actions"]
-        self._goal_pos[:] = state["goal_pos"]
-        self._goal_rot[:] = state["goal_rot"]
+        for key, value in self._task_state().items():
+            value[:] = state[key]
         self.copy_seeds = list(state["copy_seeds"])
         self._needs_reset = bool(state["needs_reset"])
         self._gather(range(self.n_envs))
 
+    # ----------------------------------------------------------------------------------- task hooks
+    def _init_task_state(self) -> None:
+        """Allocate the task's per-copy arrays (besides the physics) that `_task_state` returns."""
+
+    def _task_state(self) -> dict[str, np.ndarray]:
+        """The task's per-copy arrays a checkpoint must hold, by name (restored in place)."""
+        return {}
+
+    def _index_task(self) -> None:
+        """Look up the task's bodies and joints in the model."""
+        raise NotImplementedError
+
+    def _reset_task(self, i: int, goal_rand: np.ndarray, rand: np.ndarray) -> None:
+        """Place copy i's objects (after mj_resetData) from the original's draws: 4 for the goal, 5 for the
+        object (position noise, then two rotation numbers)."""
+        raise NotImplementedError
+
+    def _tail(self) -> np.ndarray:
+        """The task's observation tail [n_envs, tail_dim]."""
+        raise NotImplementedError
+
+    def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(reward, success reached this step, terminated) of every copy after a step."""
+        raise NotImplementedError
+
     def close(self) -> None:
         self.datas = []
         self._needs_reset = True
+
+
+class EggVecEnv(DexHandsVecEnv, spec_type=EggTaskSpec):
+    """The egg tasks: bring the egg to a goal pose (Over, CatchUnderarm, CatchAbreast, CatchOver2Underarm)."""
+
+    task: EggTaskSpec
+    tail_dim = 24  # object pose 7, linear velocity 3, angular velocity 3, goal pose 7, rotation difference 4
+
+    def _init_task_state(self) -> None:
+        self._goal_pos = np.zeros((self.n_envs, 3))
+        self._goal_rot = np.zeros((self.n_envs, 4))  # xyzw
+
+    def _task_state(self) -> dict[str, np.ndarray]:
+        return {"goal_pos": self._goal_pos, "goal_rot": self._goal_rot}
+
+    def _index_task(self) -> None:
+        m = self.model
+        self._egg_body = m.body(f"{EGG_PREFIX}object").id
+        egg_joint = m.body_jntadr[self._egg_body]
+        self._egg_qpos = int(m.jnt_qposadr[egg_joint])
+        self._goal_mocap = int(m.body_mocapid[m.body("goal").id])
+
+    def _reset_task(self, i: int, goal_rand: np.ndarray, rand: np.ndarray) -> None:
+        task, d = self.task, self.datas[i]
+        self._goal_pos[i] = np.add(task.object_start, task.goal_offset)
+        self._goal_rot[i] = formulas.randomize_rotation(goal_rand[:1], goal_rand[1:2])[0]
+        d.mocap_pos[self._goal_mocap] = self._goal_pos[i]
+        d.mocap_quat[self._goal_mocap] = formulas.xyzw_to_wxyz(self._goal_rot[i])
+        # The egg's body frame sits at the object start (qpos holds the free joint's offset from it).
+        start = np.asarray(task.object_start)
+        d.qpos[self._egg_qpos : self._egg_qpos + 3] = start + task.reset_position_noise * rand[0:3]
+        object_rot = formulas.randomize_rotation(rand[3:4], rand[4:5])[0]
+        d.qpos[self._egg_qpos + 3 : self._egg_qpos + 7] = formulas.xyzw_to_wxyz(object_rot)
+
+    def _object_pos(self) -> np.ndarray:
+        return self._batch["xpos"][:, self._egg_body]
+
+    def _object_rot(self) -> np.ndarray:
+        return formulas.wxyz_to_xyzw(self._batch["xquat"][:, self._egg_body])
+
+    def _tail(self) -> np.ndarray:
+        lin, ang = self._com_velocity(np.array([self._egg_body]))
+        object_rot = self._object_rot()
+        return np.concatenate(
+            [
+                self._object_pos(),
+                object_rot,
+                lin[:, 0],
+                VEL_OBS_SCALE * ang[:, 0],
+                self._goal_pos,
+                self._goal_rot,
+                formulas.quat_mul(object_rot, formulas.quat_conjugate(self._goal_rot)),
+            ],
+            axis=-1,
+        )
+
+    def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        task = self.task
+        reward, goal_dist = formulas.hand_reward(
+            self._object_pos(), self._object_rot(), self._goal_pos, self._goal_rot, task.dist_reward_scale
+        )
+        terminated = self._object_pos()[:, 2] <= task.fall_height
+        # CatchAbreast ends when a palm leaves its anchor, CatchOver2Underarm when a hand's base does.
+        for bodies, anchors in (
+            (self._palm_bodies, task.palm_anchors),
+            (self._mount_bodies, task.base_anchors),
+        ):
+            if anchors is not None:
+                drift = np.linalg.norm(self._batch["xpos"][:, bodies] - np.asarray(anchors), axis=-1)
+                terminated |= (drift >= task.anchor_drift).any(axis=1)
+        return reward, goal_dist < task.success_distance, terminated
