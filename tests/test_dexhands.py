@@ -13,7 +13,15 @@ from madpo.config import compose_config
 from madpo.envs import ScenarioError, make_vec_env
 from madpo.envs.catalog import MUJOCO_DEXHANDS_SCENARIOS
 from madpo.envs.dexhands import SCENARIOS, TASKS, DexHandsVecEnv, formulas
-from madpo.envs.dexhands.scene import COUPLING_TENDONS, HAND_PREFIXES, build_model, hand_asset_dir
+from madpo.envs.dexhands.doors import DoorVecEnv
+from madpo.envs.dexhands.scene import (
+    BLOCK_PREFIXES,
+    COUPLING_TENDONS,
+    DOOR_LEAVES,
+    HAND_PREFIXES,
+    build_model,
+    hand_asset_dir,
+)
 
 (
     OVER,
@@ -31,8 +39,10 @@ EGG_TASKS = (*THROW_TASKS, OVER2UNDERARM)
 DOORS = (OPEN_INWARD, OPEN_OUTWARD, CLOSE_INWARD, CLOSE_OUTWARD)
 # (state dim, agent obs dim, action dim per agent) of the original tasks' full_state observations
 # (BlockStack's buffer is 428 wide, its last 4 entries never written: see DIFFERENCES.md).
-DIMS = {OVER: (398, 211, 20), UNDERARM: (422, 223, 26), ABREAST: (422, 223, 26), OVER2UNDERARM: (422, 223, 26)}
-DIMS |= {door: (417, 218, 26) for door in DOORS} | {BLOCK_STACK: (424, 225, 26)}
+DIMS = {OVER: (398, 211, 20), UNDERARM: (422, 223, 26), ABREAST: (422, 223, 26)}
+DIMS |= {OVER2UNDERARM: (422, 223, 26), BLOCK_STACK: (424, 225, 26)} | {
+    door: (417, 218, 26) for door in DOORS
+}
 # Paper Table 4 (lambda, sigma) of the corresponding Isaac Gym task.
 TABLE_4 = {OVER: (0.2, 500.0), UNDERARM: (0.2, 1000.0), ABREAST: (0.2, 1000.0), OVER2UNDERARM: (0.2, 1000.0)}
 TABLE_4 |= {OPEN_INWARD: (0.5, 500.0), CLOSE_INWARD: (0.5, 500.0), BLOCK_STACK: (0.2, 500.0)}
@@ -282,6 +292,168 @@ def test_palm_drift_ends_catch_abreast() -> None:
     base_start = 2 * venv.hand_obs_dim - 26 - 6  # hand 1's base position in the state
     assert step.final_state[0, base_start + 2] > venv.task.hand_pos[1][2] + 0.02  # its base went up
     assert step.state[0, base_start + 2] == pytest.approx(venv.task.hand_pos[1][2], abs=1e-6)  # and is reset
+
+
+# ----------------------------------------------------------------------------------------------- other tasks
+def body_point(venv: DexHandsVecEnv, i: int, body: int, offset: np.ndarray) -> np.ndarray:
+    """The point at `offset` in a body's frame, from MuJoCo's rotation matrix (not the env's quaternions)."""
+    d = venv.datas[i]
+    return d.xpos[body] + d.xmat[body].reshape(3, 3) @ offset
+
+
+def fingertip_points(venv: DexHandsVecEnv, i: int, h: int) -> np.ndarray:
+    return np.array([body_point(venv, i, tip, np.array([0.0, 0.0, 0.02])) for tip in venv._tip_bodies[h]])
+
+
+def door_handles(venv: DoorVecEnv, i: int) -> list[np.ndarray]:
+    face = venv.task.handle_face * 0.04
+    return [
+        body_point(venv, i, body, np.array([*leaf.handle_point, face]))
+        for body, leaf in zip(venv._leaf_bodies, DOOR_LEAVES, strict=True)
+    ]
+
+
+def test_doors_and_blocks_keep_both_hands_free_and_their_objects_are_the_originals() -> None:
+    for name in (*DOORS, BLOCK_STACK):
+        model = build_model(TASKS[name])
+        assert model.nu == 40 and model.ntendon == 8 and model.opt.timestep == pytest.approx(1.0 / 120.0)
+        assert all(model.joint(f"{p}base_ball").id >= 0 for p in HAND_PREFIXES)
+    blocks = build_model(TASKS[BLOCK_STACK])
+    for prefix in BLOCK_PREFIXES:  # 5 cm cubes of density 100
+        assert blocks.body_mass[blocks.body(f"{prefix}block").id] == pytest.approx(100.0 * 0.05**3)
+    assert blocks.geom("table").size.tolist() == pytest.approx([0.25, 0.5, 0.3])
+
+
+@pytest.mark.parametrize("name", DOORS)
+def test_door_leaves_hinge_on_vertical_axes_and_the_handles_sit_where_the_original_reads_them(
+    name: str,
+) -> None:
+    venv = DexHandsVecEnv(name, n_envs=1, seed=0)
+    _, state = venv.reset()
+    task, m, d = venv.task, venv.model, venv.datas[0]
+    for leaf in DOOR_LEAVES:
+        joint = m.joint(f"door/{leaf.name}_hinge")
+        np.testing.assert_allclose(joint.range, [0.0, np.pi / 2])
+        np.testing.assert_allclose(np.abs(d.xaxis[joint.id]), [0.0, 0.0, 1.0], atol=1e-5)
+    np.testing.assert_allclose(venv.hinge_angles()[0], task.start_angle, atol=2e-3)
+    # The URDF's chain by hand: its link_0 turns (x, y, z) into (-z, -x, y) of the door's root, which the
+    # inward tasks turn half a turn about y; a handle is its hinge + (+-0.39, -0.5, +-0.04) in link_0.
+    link0 = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    root = np.diag([-1.0, 1.0, -1.0]) if task.door_euler_zyx[1] else np.eye(3)
+    right, left = venv.handles()
+    if task.start_angle == 0.0:
+        for leaf, handle in zip(DOOR_LEAVES, (right, left), strict=True):
+            local = np.add(leaf.hinge, [*leaf.handle_point, 0.04 * task.handle_face])
+            np.testing.assert_allclose(handle[0], np.add(task.door_pos, root @ link0 @ local), atol=1e-6)
+            assert handle[0, 0] > 0.0  # on the face towards the hands (+x)
+    else:  # open: the leaves stand at right angles to the doorway, towards the hands on the inward tasks
+        assert np.sign(right[0, 0]) == np.sign(left[0, 0]) == (1.0 if task.door_euler_zyx[1] else -1.0)
+        assert abs(right[0, 1] - left[0, 1]) > 0.5
+    # Tail: door pose, its (zero) velocities, then the left handle and the right handle.
+    tail = state[0, 2 * venv.hand_obs_dim :]
+    np.testing.assert_allclose(tail[:3], task.door_pos, atol=1e-6)
+    np.testing.assert_allclose(tail[7:13], 0.0, atol=1e-9)
+    np.testing.assert_allclose(tail[13:], np.r_[left[0], right[0]], atol=1e-6)
+    # The hand block's base position is the palm centre the original observes, not the mount.
+    centre = body_point(venv, 0, venv._palm_bodies[0], np.array([0.0, -0.02, 0.08]))
+    np.testing.assert_allclose(state[0, venv.hand_obs_dim - 32 : venv.hand_obs_dim - 29], centre, atol=1e-6)
+
+
+def test_door_reward_and_success_on_hand_computed_states() -> None:
+    right, left = np.array([[0.0, 0.3, 0.7]]), np.array([[0.0, -0.3, 0.7]])
+    near = [np.tile(right + [0.05, 0.0, 0.0], (1, 5, 1)), np.tile(left + [0.0, 0.0, 0.05], (1, 5, 1))]
+    reward, succeeded, rd, ld = formulas.door_reward(right, left, *near, opens=True, reward_offset=2.0)
+    assert (rd[0], ld[0]) == pytest.approx((0.25, 0.25))
+    assert reward[0] == pytest.approx(2.0 - 0.5 + 2 * 0.6) and succeeded[0]  # gap 0.6 > 0.5
+    reward, succeeded, _, _ = formulas.door_reward(right, left, *near, opens=False, reward_offset=6.0)
+    assert reward[0] == pytest.approx(6.0 - 0.5 + (1 - 2 * 0.6)) and not succeeded[0]
+    # Fingertips 0.2 m away each (1.0 in sum): no progress term.
+    far = [np.tile(right + [0.2, 0.0, 0.0], (1, 5, 1)), near[1]]
+    reward, _, rd, _ = formulas.door_reward(right, left, *far, opens=True, reward_offset=2.0)
+    assert rd[0] == pytest.approx(1.0) and reward[0] == pytest.approx(2.0 - 1.25)
+    closed = np.array([[0.0, 0.03, 0.7]]), np.array([[0.0, -0.03, 0.7]])
+    _, succeeded, _, _ = formulas.door_reward(*closed, *near, opens=False, reward_offset=2.0)
+    assert succeeded[0]
+
+
+@pytest.mark.parametrize("name", [OPEN_INWARD, CLOSE_OUTWARD])
+def test_door_step_reward_follows_the_formula_and_far_fingers_end_the_episode(name: str) -> None:
+    venv = DexHandsVecEnv(name, n_envs=2, seed=0)
+    venv.reset()
+    # Copy 1: hand 0 slid 1 m back along x, its fingertips far beyond the reset distance from its handle.
+    d = venv.datas[1]
+    d.qpos[venv.model.joint("rh/base_slide_x").qposadr[0]] = 1.0
+    mujoco.mj_forward(venv.model, d)
+    step = venv.step(still_actions(venv))
+    right, left = door_handles(venv, 0)
+    tips = [fingertip_points(venv, 0, h) for h in range(2)]
+    dists = [np.linalg.norm(tips[0] - right, axis=1).sum(), np.linalg.norm(tips[1] - left, axis=1).sum()]
+    gap = abs(right[1] - left[1])
+    near = max(dists) < 0.5
+    progress = (2 * gap if venv.task.opens else 1 - 2 * gap) if near else 0.0
+    assert step.reward[0] == pytest.approx(venv.task.reward_offset - sum(dists) + progress, rel=1e-5)
+    assert step.terminated.tolist() == [False, True] and not step.truncated.any()
+    assert venv.successes[0] == (gap > 0.5 if venv.task.opens else gap < 0.5)
+
+
+def test_block_stack_reward_and_success_on_hand_computed_states() -> None:
+    target = np.array([0.0, 0.1, 0.625])  # block 1's start
+    base, top = np.array([[0.0, 0.0, 0.625]]), np.array([[0.0, 0.0, 0.675]])
+    tips = [np.tile(base + [0.0, 0.05, 0.0], (1, 5, 1)), np.tile(top + [0.0, -0.05, 0.0], (1, 5, 1))]
+    reward, stack, rd, ld = formulas.block_stack_reward(base, top, *tips, target)
+    assert (rd[0], ld[0], stack[0]) == pytest.approx((0.25, 0.25, 2.5))
+    assert reward[0] == pytest.approx(1.5 - 0.5 + 2 * 0.24 + 2.5)
+    # Block 2 hovering 2 cm and 4 cm above its place: stacked enough (> 1), then not.
+    for height, expected in ((0.02, 1.5), (0.04, 0.5)):
+        _, stack, _, _ = formulas.block_stack_reward(base, top + [0.0, 0.0, height], *tips, target)
+        assert stack[0] == pytest.approx(expected)
+    # Block 1 8 cm from its place (x): no stack term; its hand's tips are now hypot(8, 5) cm from it.
+    reward, stack, rd, _ = formulas.block_stack_reward(base + [0.08, 0.0, 0.0], top, *tips, target)
+    assert stack[0] == 0.0 and rd[0] == pytest.approx(5 * np.hypot(0.08, 0.05))
+    assert reward[0] == pytest.approx(1.5 - rd[0] - 0.25 + 2 * (0.24 - 0.08))
+
+
+def test_block_stack_step_reward_follows_the_formula_and_far_fingers_end_the_episode() -> None:
+    venv = DexHandsVecEnv(BLOCK_STACK, n_envs=2, seed=0)
+    _, state = venv.reset()
+    tail = state[0, 2 * venv.hand_obs_dim :]
+    np.testing.assert_allclose(
+        tail[[0, 1, 2, 13, 14, 15]], np.r_[TASKS[BLOCK_STACK].block_starts].ravel(), atol=1e-6
+    )
+    d = venv.datas[1]
+    d.qpos[venv.model.joint("lh/base_slide_z").qposadr[0]] = 0.3  # hand 1 lifted 30 cm off its block
+    mujoco.mj_forward(venv.model, d)
+    step = venv.step(still_actions(venv))
+    blocks = [venv.datas[0].xpos[b] for b in venv._block_bodies]
+    dists = [np.linalg.norm(fingertip_points(venv, 0, h) - blocks[h], axis=1).sum() for h in range(2)]
+    base_dist = np.linalg.norm(blocks[0] - [0.0, 0.0, 0.625])
+    top_dist = np.linalg.norm(blocks[1] - [0.0, 0.0, 0.675])
+    lift = 2 * (0.24 - top_dist - base_dist) if max(dists) < 0.5 else 0.0
+    assert step.reward[0] == pytest.approx(
+        1.5 - sum(dists) + lift, rel=1e-5
+    )  # blocks far apart: no stack term
+    assert step.terminated.tolist() == [False, True] and not venv.successes.any()
+
+
+def test_over2underarm_egg_starts_on_the_upright_hand_and_a_drifting_base_ends_the_episode() -> None:
+    venv = DexHandsVecEnv(OVER2UNDERARM, n_envs=1, seed=0)
+    venv.reset()
+    d, m = venv.datas[0], venv.model
+    touching = {m.geom(c.geom1).name + m.geom(c.geom2).name for c in d.contact[: d.ncon]}
+    assert any("egg/" in t and "rh/" in t for t in touching)  # held by hand 0's fingertips
+    push_up = still_actions(venv)
+    push_up[1][:, 2] = 1.0  # hand 1's forearm force, +z: its base leaves (0, -0.8, 0.5)
+    steps = 0
+    while steps < 40:
+        step = venv.step(push_up)
+        steps += 1
+        if step.terminated[0]:
+            break
+    assert step.terminated[0] and 1 < steps < 40
+    base = 2 * venv.hand_obs_dim - 26 - 6  # hand 1's base position in the state: its mount, as in Catch*
+    assert step.final_state[0, base + 2] > 0.5 + 0.09 and step.state[0, base + 2] == pytest.approx(
+        0.5, abs=1e-6
+    )
 
 
 # ----------------------------------------------------------------------------------------------- determinism
