@@ -1,13 +1,24 @@
-"""Physical plausibility of the MuJoCo Shadow Hand ports: gravity, a scripted throw, the damped free base."""
+"""Physical plausibility of the MuJoCo Shadow Hand ports: gravity, a scripted throw, the damped free base,
+the door on its hinges, the blocks stacking."""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
-from test_dexhands import OVER, UNDERARM, place_egg, still_actions
+from test_dexhands import (
+    BLOCK_STACK,
+    CLOSE_INWARD,
+    OPEN_INWARD,
+    OPEN_OUTWARD,
+    OVER,
+    UNDERARM,
+    place_egg,
+    still_actions,
+)
 
-from madpo.envs.dexhands import DexHandsVecEnv
-from madpo.envs.dexhands.scene import CONTROL_DT, FREE_BASE_DAMPING
+from madpo.envs.dexhands import DexHandsVecEnv, formulas
+from madpo.envs.dexhands.scene import CONTROL_DT, DOOR_LEAVES, FREE_BASE_DAMPING, HAND_PREFIXES
 
 GRAVITY = 9.81
 
@@ -103,3 +114,92 @@ def test_free_base_moves_at_the_damped_terminal_velocity() -> None:
     terminal = force / (FREE_BASE_DAMPING * mass)  # PhysX damping: dv/dt = F/m - 100 v
     speed = -(y[-1] - y[-2]) / CONTROL_DT
     assert speed == pytest.approx(terminal, rel=0.1)
+
+
+# ----------------------------------------------------------------------------------------------- doors
+def _run_physics(venv: DexHandsVecEnv, seconds: float) -> None:
+    """Advance copy 0's physics alone (no task resets) with the ctrl and xfrc_applied it holds."""
+    mujoco.mj_step(venv.model, venv.datas[0], int(round(seconds / venv.model.opt.timestep)))
+
+
+def _push_leaves(venv: DexHandsVecEnv, newtons: float) -> None:
+    """A force on each leaf's centre of mass, square to its hinge: positive opens, negative closes."""
+    d = venv.datas[0]
+    for leaf, body in zip(DOOR_LEAVES, venv._leaf_bodies, strict=True):
+        joint = venv.model.joint(f"door/{leaf.name}_hinge").id
+        tangent = np.cross(d.xaxis[joint], d.xipos[body] - d.xanchor[joint])
+        d.xfrc_applied[body, :3] = newtons * tangent / np.linalg.norm(tangent)
+
+
+@pytest.mark.parametrize("name", [OPEN_OUTWARD, OPEN_INWARD])
+def test_a_pushed_leaf_swings_on_its_hinge_and_stops_at_each_limit(name: str) -> None:
+    venv = DexHandsVecEnv(name, n_envs=1, seed=0)
+    venv.reset()
+    d = venv.datas[0]
+    for prefix in HAND_PREFIXES:  # both hands lifted 1 m, above the door, out of the leaves' way
+        d.qpos[venv.model.joint(f"{prefix}base_slide_z").qposadr[0]] = 1.0
+    for newtons, limit in ((20.0, np.pi / 2), (-20.0, 0.0)):
+        angles = []
+        for _ in range(20):  # 2 s, the push re-aimed every 0.1 s as the leaf turns
+            _push_leaves(venv, newtons)
+            _run_physics(venv, 0.1)
+            angles.append(d.qpos[venv._hinge_qpos].copy())
+        swing = np.diff(np.array(angles[:4]), axis=0) * np.sign(newtons)
+        assert (swing > 0.01).all()  # both leaves turn the way they are pushed
+        np.testing.assert_allclose(angles[-10:], limit, atol=0.01)  # then rest at the limit, not past it
+        mujoco.mj_forward(venv.model, d)
+        venv._gather([0])
+        right, left = venv.handles()
+        gap = abs(right[0, 1] - left[0, 1])  # the original's handles: about 0.07 m apart closed, > 0.5 open
+        assert gap > 0.5 if limit else gap < 0.1
+
+
+@pytest.mark.parametrize(
+    ("name", "moves"), [(OPEN_OUTWARD, True), (OPEN_INWARD, False), (CLOSE_INWARD, True)]
+)
+def test_hands_driven_at_the_door_push_it_open_outward_shut_inward_and_cannot_open_it_inward(
+    name: str, moves: bool
+) -> None:
+    venv = DexHandsVecEnv(name, n_envs=1, seed=0)
+    venv.reset()
+    start = venv.hinge_angles()[0].copy()
+    # Fingers at mid-range (actions 0) and a forearm force towards the door (-x): the hands advance at
+    # about 0.1 m/s, their fingertips leading.
+    push = [np.zeros((1, 26)) for _ in range(2)]
+    for actions in push:
+        actions[:, 0] = -0.1
+    for _ in range(200):
+        step = venv.step(push)
+        assert not step.terminated[0]  # the fingertips stay near their handles
+        if venv.successes[0]:
+            break
+    turned = np.abs(venv.hinge_angles()[0] - start)
+    if moves:  # opened past or closed below the original's 0.5 m handle gap
+        assert venv.successes[0] and (turned > 0.5).all()
+    else:  # the inward door opens towards the hands: pushing holds it against its closed limit
+        assert not venv.successes[0] and (turned < 0.01).all()
+
+
+# ----------------------------------------------------------------------------------------------- blocks
+@pytest.mark.parametrize(("offset", "stacks"), [(0.0, True), (0.04, False)])
+def test_a_block_placed_on_the_other_stays_stacked_and_one_placed_off_its_edge_falls(
+    offset: float, stacks: bool
+) -> None:
+    venv = DexHandsVecEnv(BLOCK_STACK, n_envs=1, seed=0)
+    venv.reset()
+    d = venv.datas[0]
+    # Block 1 at the stack's base in the middle of the table, block 2 released 1 mm above it, `offset` aside.
+    for qpos, pos in zip(venv._block_qpos, ([0.0, 0.0, 0.625], [offset, 0.0, 0.676]), strict=True):
+        d.qpos[qpos : qpos + 3] = pos
+    _run_physics(venv, 1.5)
+    block1, block2 = (d.xpos[b].copy() for b in venv._block_bodies)
+    np.testing.assert_allclose(block1, [0.0, 0.0, 0.625], atol=2e-3)  # resting on the table (top 0.6)
+    if stacks:
+        np.testing.assert_allclose(block2, [0.0, 0.0, 0.675], atol=2e-3)
+    else:  # its centre of mass is past block 1's edge (2.5 cm): it tips off, down beside block 1
+        assert block2[2] < 0.65 and block2[0] > 0.025
+    tips = [np.zeros((1, 5, 3))] * 2  # the stack term does not depend on the hands
+    _, stack, _, _ = formulas.block_stack_reward(
+        block1[None], block2[None], *tips, np.array([0.0, 0.1, 0.625])
+    )
+    assert (stack[0] > 1.0) == stacks  # the original's success
