@@ -51,6 +51,7 @@ def fitted_table(
         name: max([cell_len(name), *(cell_len(_plain(row[i])) for row in rows)])
         for i, name in enumerate(header)
     }
+
     def fits(gap: int) -> bool:
         return sum(widths[c] for c in shown) + gap * (len(shown) - 1) <= width
 
