@@ -32,6 +32,7 @@ from madpo.envs.dexhands.scene import (
     CLOSE_INWARD,
     CLOSE_OUTWARD,
     BLOCK_STACK,
+    PEN,
     OVER2UNDERARM,
 ) = MUJOCO_DEXHANDS_SCENARIOS
 THROW_TASKS = (OVER, UNDERARM, ABREAST)  # the egg starts on the throwing palm
@@ -40,12 +41,16 @@ DOORS = (OPEN_INWARD, OPEN_OUTWARD, CLOSE_INWARD, CLOSE_OUTWARD)
 # (state dim, agent obs dim, action dim per agent) of the original tasks' full_state observations
 # (BlockStack's buffer is 428 wide, its last 4 entries never written: see DIFFERENCES.md).
 DIMS = {OVER: (398, 211, 20), UNDERARM: (422, 223, 26), ABREAST: (422, 223, 26)}
-DIMS |= {OVER2UNDERARM: (422, 223, 26), BLOCK_STACK: (424, 225, 26)} | {
-    door: (417, 218, 26) for door in DOORS
-}
+DIMS |= {OVER2UNDERARM: (422, 223, 26), BLOCK_STACK: (424, 225, 26), PEN: (417, 218, 26)}
+DIMS |= {door: (417, 218, 26) for door in DOORS}
 # Paper Table 4 (lambda, sigma) of the corresponding Isaac Gym task.
 TABLE_4 = {OVER: (0.2, 500.0), UNDERARM: (0.2, 1000.0), ABREAST: (0.2, 1000.0), OVER2UNDERARM: (0.2, 1000.0)}
-TABLE_4 |= {OPEN_INWARD: (0.5, 500.0), CLOSE_INWARD: (0.5, 500.0), BLOCK_STACK: (0.2, 500.0)}
+TABLE_4 |= {
+    OPEN_INWARD: (0.5, 500.0),
+    CLOSE_INWARD: (0.5, 500.0),
+    BLOCK_STACK: (0.2, 500.0),
+    PEN: (0.2, 500.0),
+}
 TABLE_4 |= {OPEN_OUTWARD: (0.5, 1000.0), CLOSE_OUTWARD: (0.5, 1000.0)}
 
 
@@ -85,8 +90,8 @@ def test_catalog_config_and_package_agree() -> None:
 def test_isaac_names_keep_their_error_and_unknown_names_fail() -> None:
     with pytest.raises(ScenarioError, match="needs Isaac Gym"):
         make_vec_env("ShadowHandOver")
-    with pytest.raises(ScenarioError, match="unknown scenario 'MuJoCo-ShadowHandPen'"):
-        make_vec_env("MuJoCo-ShadowHandPen")
+    with pytest.raises(ScenarioError, match="unknown scenario 'MuJoCo-ShadowHandPushBlock'"):
+        make_vec_env("MuJoCo-ShadowHandPushBlock")  # a Bi-DexHands task outside the paper, not ported
     with pytest.raises(ValueError, match="unknown MuJoCo Shadow Hand task"):
         DexHandsVecEnv("ShadowHandOver")
 
@@ -314,7 +319,7 @@ def door_handles(venv: DoorVecEnv, i: int) -> list[np.ndarray]:
 
 
 def test_doors_and_blocks_keep_both_hands_free_and_their_objects_are_the_originals() -> None:
-    for name in (*DOORS, BLOCK_STACK):
+    for name in (*DOORS, BLOCK_STACK, PEN):
         model = build_model(TASKS[name])
         assert model.nu == 40 and model.ntendon == 8 and model.opt.timestep == pytest.approx(1.0 / 120.0)
         assert all(model.joint(f"{p}base_ball").id >= 0 for p in HAND_PREFIXES)
@@ -454,6 +459,56 @@ def test_over2underarm_egg_starts_on_the_upright_hand_and_a_drifting_base_ends_t
     assert step.final_state[0, base + 2] > 0.5 + 0.09 and step.state[0, base + 2] == pytest.approx(
         0.5, abs=1e-6
     )
+
+
+def test_pen_lies_along_the_hands_its_cap_slides_off_its_axis_and_the_handle_points_are_the_originals() -> (
+    None
+):
+    venv = DexHandsVecEnv(PEN, n_envs=1, seed=0)
+    _, state = venv.reset()
+    m, d = venv.model, venv.datas[0]
+    slide = m.joint("pen/cap_slide")
+    np.testing.assert_allclose(slide.range, [0.0, 0.492])  # the URDF's limit (not scaled with the meshes)
+    # The URDF's chain turns the pen's axis (its body's -y, the way the cap comes off) to world +y: the cap
+    # towards hand 0 at y = +0.2, the pen's body towards hand 1.
+    np.testing.assert_allclose(d.xaxis[slide.id], [0.0, 1.0, 0.0], atol=2e-3)
+    cap, body = venv.handles()
+    np.testing.assert_allclose(cap[0], [0.0, 0.1, 0.6], atol=2e-3)  # pen start + 0.1 along the axis
+    np.testing.assert_allclose(body[0], [0.0, -0.07, 0.6], atol=2e-3)
+    np.testing.assert_allclose(state[0, -6:], np.r_[cap[0], body[0]], atol=1e-6)  # tail: cap, then body
+    # 500 kg/m^3 over about 0.36 m of a 1 cm radius barrel and a 13 cm cap.
+    assert 0.05 < m.body_mass[venv._pen_body] < 0.07 and 0.03 < m.body_mass[venv._pen_cap] < 0.045
+
+
+def test_pen_reward_and_success_on_hand_computed_states() -> None:
+    cap, body = np.array([[0.0, 0.1, 0.61]]), np.array([[0.0, -0.07, 0.61]])
+    tips = [np.tile(cap + [0.0, 0.0, 0.04], (1, 5, 1)), np.tile(body + [0.0, 0.0, 0.05], (1, 5, 1))]
+    reward, succeeded, rd, ld = formulas.pen_reward(cap, body, *tips)
+    assert (rd[0], ld[0]) == pytest.approx((0.2, 0.25))
+    assert reward[0] == pytest.approx(np.exp(-2.0) + np.exp(-2.5) + 5 * 0.17 - 0.8) and not succeeded[0]
+    pulled = cap + [0.0, 0.15, 0.0]  # 0.32 m from the body point: the cap is off, hand 0's tips with it
+    with_cap = [np.tile(pulled + [0.0, 0.0, 0.04], (1, 5, 1)), tips[1]]
+    reward, succeeded, _, _ = formulas.pen_reward(pulled, body, *with_cap)
+    assert succeeded[0] and reward[0] == pytest.approx(np.exp(-2.0) + np.exp(-2.5) + 5 * 0.32 - 0.8)
+    far = [np.tile(pulled + [0.0, 0.0, 0.16], (1, 5, 1)), tips[1]]  # 0.8 in sum: no pull term
+    reward, succeeded, _, _ = formulas.pen_reward(pulled, body, *far)
+    assert succeeded[0] and reward[0] == pytest.approx(np.exp(-8.0) + np.exp(-2.5))
+
+
+def test_pen_step_reward_follows_the_formula_and_far_fingers_end_the_episode() -> None:
+    venv = DexHandsVecEnv(PEN, n_envs=2, seed=0)
+    venv.reset()
+    d = venv.datas[1]
+    d.qpos[venv.model.joint("lh/base_slide_z").qposadr[0]] = 0.3  # hand 1 lifted 30 cm more
+    mujoco.mj_forward(venv.model, d)
+    step = venv.step(still_actions(venv))
+    cap = body_point(venv, 0, venv._pen_cap, np.array([0.0, -0.1, 0.0]))
+    body = body_point(venv, 0, venv._pen_body, np.array([0.0, 0.07, 0.0]))
+    rd = np.linalg.norm(fingertip_points(venv, 0, 0) - cap, axis=1).sum()
+    ld = np.linalg.norm(fingertip_points(venv, 0, 1) - body, axis=1).sum()
+    pull = 5 * np.linalg.norm(cap - body) - 0.8 if max(rd, ld) < 0.75 else 0.0
+    assert step.reward[0] == pytest.approx(np.exp(-10 * rd) + np.exp(-10 * ld) + pull, rel=1e-5, abs=1e-9)
+    assert step.terminated.tolist() == [False, True] and not venv.successes.any()
 
 
 # ----------------------------------------------------------------------------------------------- determinism

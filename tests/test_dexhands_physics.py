@@ -1,5 +1,5 @@
 """Physical plausibility of the MuJoCo Shadow Hand ports: gravity, a scripted throw, the damped free base,
-the door on its hinges, the blocks stacking."""
+the door on its hinges, the blocks stacking, the pen's cap coming off."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from test_dexhands import (
     OPEN_INWARD,
     OPEN_OUTWARD,
     OVER,
+    PEN,
     UNDERARM,
     place_egg,
     still_actions,
@@ -203,3 +204,28 @@ def test_a_block_placed_on_the_other_stays_stacked_and_one_placed_off_its_edge_f
         block1[None], block2[None], *tips, np.array([0.0, 0.1, 0.625])
     )
     assert (stack[0] > 1.0) == stacks  # the original's success
+
+
+# ----------------------------------------------------------------------------------------------- pen
+def test_the_pen_rests_on_the_table_and_its_cap_pulls_off_up_to_its_limit() -> None:
+    venv = DexHandsVecEnv(PEN, n_envs=1, seed=0)
+    venv.reset()
+    m, d = venv.model, venv.datas[0]
+    _run_physics(venv, 1.0)  # the original's start sinks the pen's axis into the table top: it rises out
+    axis_height = d.xpos[venv._pen_body][2]
+    assert 0.6 + 0.009 < axis_height < 0.6 + 0.014 and abs(d.qpos[venv._cap_qpos]) < 1e-3  # cap still on
+    # 1 N on the cap along its slide, 1 N the other way on the body (more than the table's friction).
+    slide = m.joint("pen/cap_slide").id
+    openings = []
+    for _ in range(16):
+        d.xfrc_applied[venv._pen_cap, :3] = 1.0 * d.xaxis[slide]
+        d.xfrc_applied[venv._pen_body, :3] = -1.0 * d.xaxis[slide]
+        _run_physics(venv, 0.05)
+        openings.append(d.qpos[venv._cap_qpos])
+    assert (np.diff(openings[:4]) > 0.005).all()  # it slides off
+    np.testing.assert_allclose(openings[-4:], 0.492, atol=0.003)  # and stops at the URDF's limit, not past it
+    mujoco.mj_forward(m, d)
+    venv._gather([0])
+    cap, body = venv.handles()
+    tips = [np.zeros((1, 5, 3))] * 2  # the success does not depend on the hands
+    assert formulas.pen_reward(cap, body, *tips)[1][0]  # the original's success: handle points > 0.3 apart

@@ -45,6 +45,7 @@ MUJOCO_DEXHANDS_SCENARIOS: tuple[str, ...] = (
     "MuJoCo-ShadowHandDoorCloseInward",
     "MuJoCo-ShadowHandDoorCloseOutward",
     "MuJoCo-ShadowHandBlockStack",
+    "MuJoCo-ShadowHandPen",
     "MuJoCo-ShadowHandCatchOver2Underarm",
 )
 

@@ -15,6 +15,7 @@ class BlockStackVecEnv(DexHandsVecEnv, spec_type=BlockStackTaskSpec):
 
     task: BlockStackTaskSpec
     tail_dim = 26  # per block: pose 7, linear velocity 3, angular velocity 3
+    base_at_palm_centre = True
 
     def _index_task(self) -> None:
         m = self.model
@@ -35,9 +36,6 @@ class BlockStackVecEnv(DexHandsVecEnv, spec_type=BlockStackTaskSpec):
         """Block 1's and block 2's positions [n_envs, 3]."""
         pos = self._batch["xpos"][:, self._block_bodies]
         return pos[:, 0], pos[:, 1]
-
-    def _base_position(self, h: int) -> np.ndarray:
-        return self._hand_points(h)[0]
 
     def _tail(self) -> np.ndarray:
         lin, ang = self._com_velocity(self._block_bodies)

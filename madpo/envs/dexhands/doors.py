@@ -15,6 +15,7 @@ class DoorVecEnv(DexHandsVecEnv, spec_type=DoorTaskSpec):
 
     task: DoorTaskSpec
     tail_dim = 19  # door pose 7, linear velocity 3, angular velocity 3, left handle 3, right handle 3
+    base_at_palm_centre = True
 
     def _index_task(self) -> None:
         m = self.model
@@ -45,9 +46,6 @@ class DoorVecEnv(DexHandsVecEnv, spec_type=DoorTaskSpec):
     def hinge_angles(self) -> np.ndarray:
         """Both hinges' angles [n_envs, 2] (right, left leaf): 0 closed, pi/2 open."""
         return self._batch["qpos"][:, self._hinge_qpos]
-
-    def _base_position(self, h: int) -> np.ndarray:
-        return self._hand_points(h)[0]
 
     def _tail(self) -> np.ndarray:
         pos, rot = self._body_pose(self._door_root)

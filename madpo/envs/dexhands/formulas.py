@@ -165,3 +165,25 @@ def block_stack_reward(
     stacked = (base_dist < STACK_REACH) & (top_dist < STACK_REACH)
     stack = np.where(stacked, (STACK_HEIGHT - np.abs(top[..., 2] - block2[:, 2])) * 50.0, 0.0)
     return 1.5 - right_dist - left_dist + lift + stack, stack, right_dist, left_dist
+
+
+# Pen: both hands' fingertips within this sum of distances of their handle points earn the pull term; the
+# cap is off when the two points are more than PEN_OPEN_DISTANCE apart.
+PEN_NEAR_DISTANCE = 0.75
+PEN_OPEN_DISTANCE = 0.3
+
+
+def pen_reward(
+    cap_point: np.ndarray, body_point: np.ndarray, right_tips: np.ndarray, left_tips: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pen's reward; returns (reward, succeeded, right finger distance, left finger distance).
+
+    exp(-10 right distance) + exp(-10 left distance) + pull, where pull (when both distances are < 0.75)
+    is 5 |cap point - body point| - 0.8; hand 0 (right) holds the cap, hand 1 the pen's body.
+    """
+    right_dist = finger_distance(cap_point, right_tips)
+    left_dist = finger_distance(body_point, left_tips)
+    apart = np.linalg.norm(cap_point - body_point, axis=-1)
+    near = (right_dist < PEN_NEAR_DISTANCE) & (left_dist < PEN_NEAR_DISTANCE)
+    reward = np.exp(-10.0 * right_dist) + np.exp(-10.0 * left_dist) + np.where(near, 5.0 * apart - 0.8, 0.0)
+    return reward, apart > PEN_OPEN_DISTANCE, right_dist, left_dist

@@ -104,6 +104,15 @@ class BlockStackTaskSpec(TaskSpec):
     finger_reset_distance: float = 0.75
 
 
+@dataclass(frozen=True, kw_only=True)
+class PenTaskSpec(TaskSpec):
+    """Pulling the cap off a pen lying on a table, one hand on the cap, the other on the pen (Pen)."""
+
+    pen_pos: tuple[float, float, float]
+    pen_euler_zyx: tuple[float, float, float]
+    finger_reset_distance: float = 1.5
+
+
 # Bi-DexHands' door tasks share one door, placed at (0, 0, 0.7); hands and hinge state differ.
 _DOOR_POS = (0.0, 0.0, 0.7)
 _DOOR_INWARD = (0.0, 3.14159, 0.0)  # the original's from_euler_zyx(0, 3.14159, 0)
@@ -221,6 +230,18 @@ TASKS: dict[str, TaskSpec] = {
         orientation_scale=0.02,
         block_starts=((0.0, 0.1, 0.625), (0.0, -0.1, 0.625)),
         block_euler_zyx=(1.57, 1.57, 0.0),
+    ),
+    "MuJoCo-ShadowHandPen": PenTaskSpec(
+        name="MuJoCo-ShadowHandPen",
+        free_base=True,
+        hand_pos=((0.55, 0.2, 0.8), (0.55, -0.2, 0.8)),
+        hand_euler_zyx=((3.14159, 0.0, 1.57), (3.14159, 0.0, 1.57)),
+        episode_length=125,
+        reset_dof_pos_noise=0.0,
+        transition_scale=0.5,
+        orientation_scale=0.1,
+        pen_pos=(0.0, 0.0, 0.6),
+        pen_euler_zyx=(1.57, 1.57, 0.0),
     ),
     "MuJoCo-ShadowHandCatchOver2Underarm": EggTaskSpec(
         name="MuJoCo-ShadowHandCatchOver2Underarm",
@@ -521,7 +542,74 @@ def _add_blocks(spec: mujoco.MjSpec, task: BlockStackTaskSpec) -> None:
         )
 
 
-ADD_OBJECTS = {EggTaskSpec: _add_egg, DoorTaskSpec: _add_door, BlockStackTaskSpec: _add_blocks}
+@dataclass(frozen=True)
+class Cylinder:
+    """A cylinder along the pen's axis (y of its frame), from y0 to y1, of radius r."""
+
+    y0: float
+    y1: float
+    radius: float
+
+
+# Bi-DexHands' PartNet pen as its URDF scales it (0.2), in the frame of its body link (link_1), metres: the
+# bounding boxes of its meshes, the round ones as cylinders about the pen's axis at PEN_AXIS_XZ.
+PEN_AXIS_XZ = (-0.00025, -0.00125)
+PEN_BODY = (
+    Cylinder(-0.1589, -0.1505, 0.0015),  # the writing tip, inside the cap
+    Cylinder(-0.1505, -0.0484, 0.0099),
+    Cylinder(-0.0484, 0.1773, 0.0105),
+    Cylinder(0.1773, 0.2000, 0.0093),  # the end
+)
+PEN_CAP = Cylinder(-0.1718, -0.0405, 0.01145)
+PEN_CLIP = Box((-0.0068, -0.1487, 0.0080), (0.0063, -0.0496, 0.0232))
+PEN_CAP_AXIS = (0.0, -1.0, 0.0)  # the URDF's prismatic joint: the cap slides off along -y
+PEN_CAP_RANGE = (0.0, 0.492)
+PEN_BODY_RPY = (math.pi / 2, 0.0, -math.pi / 2)  # URDF joint_1: base -> link_1 (fixed)
+PEN_PREFIX = "pen/"
+PEN_DENSITY = 500.0
+
+
+def _add_pen(spec: mujoco.MjSpec, task: PenTaskSpec) -> None:
+    """The fixed table and the free pen on it: its body (link_1), the cap (link_0) sliding along its axis."""
+    half = np.asarray(TABLE_SIZE) / 2
+    spec.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0.0, 0.0, half[2]], size=half.tolist()
+    )
+    base = spec.worldbody.add_body(
+        name=f"{PEN_PREFIX}base",
+        pos=list(task.pen_pos),
+        quat=quat_from_euler_zyx(*task.pen_euler_zyx).tolist(),
+    )
+    base.add_freejoint(name=f"{PEN_PREFIX}free")
+    body = base.add_body(name=f"{PEN_PREFIX}body", quat=quat_from_euler_zyx(*PEN_BODY_RPY).tolist())
+    cap = body.add_body(name=f"{PEN_PREFIX}cap")
+    cap.add_joint(
+        name=f"{PEN_PREFIX}cap_slide",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=list(PEN_CAP_AXIS),
+        range=list(PEN_CAP_RANGE),
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+    )
+    x, z = PEN_AXIS_XZ
+    parts = [(body, f"body{k}", part, [0.2, 0.2, 0.25, 1]) for k, part in enumerate(PEN_BODY)]
+    for owner, name, part, rgba in [*parts, (cap, "cap", PEN_CAP, [0.2, 0.35, 0.8, 1])]:
+        owner.add_geom(
+            name=f"{PEN_PREFIX}{name}",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[x, part.y0, z, x, part.y1, z],
+            size=[part.radius, 0.0, 0.0],
+            density=PEN_DENSITY,
+            rgba=rgba,
+        )
+    _add_box(cap, PEN_CLIP, np.zeros(3), f"{PEN_PREFIX}clip", density=PEN_DENSITY, rgba=[0.7, 0.7, 0.75, 1])
+
+
+ADD_OBJECTS = {
+    EggTaskSpec: _add_egg,
+    DoorTaskSpec: _add_door,
+    BlockStackTaskSpec: _add_blocks,
+    PenTaskSpec: _add_pen,
+}
 
 
 def build_spec(task: TaskSpec) -> mujoco.MjSpec:

@@ -57,6 +57,9 @@ class DexHandsVecEnv:
     """
 
     tail_dim: int  # the task's observation tail after the two hand blocks
+    # The base position in a hand's block: its root (the mount) in the Catch tasks, its centre point
+    # (PALM_CENTRE_OFFSET) in the door and block tasks, as the originals observe them.
+    base_at_palm_centre: bool = False
     _kinds: dict[type[TaskSpec], type[DexHandsVecEnv]] = {}
 
     def __init_subclass__(cls, spec_type: type[TaskSpec], **kwargs: Any) -> None:
@@ -379,7 +382,9 @@ class DexHandsVecEnv:
         return np.concatenate(parts, axis=-1)
 
     def _base_position(self, h: int) -> np.ndarray:
-        """The base position in hand h's block: the hand's root (the mount), as the Catch tasks observe it."""
+        """The base position in hand h's block (see `base_at_palm_centre`)."""
+        if self.base_at_palm_centre:
+            return self._hand_points(h)[0]
         return self._batch["xpos"][:, self._mount_bodies[h]]
 
     def _full_obs(self) -> np.ndarray:
