@@ -80,19 +80,29 @@ class EggTaskSpec(TaskSpec):
 
 @dataclass(frozen=True, kw_only=True)
 class DoorTaskSpec(TaskSpec):
-    """A task of opening or closing the double door with both hands (DoorOpen/Close Inward/Outward)."""
+    """Opening or closing the double door with both hands (DoorOpen/Close Inward/Outward).
 
-    door_pos: tuple[float, float, float]
-    door_euler_zyx: tuple[
-        float, float, float
-    ]  # (0, pi, 0): the door turned over, its leaves open to the hands
-    start_angle: float  # both hinges at reset: 0 closed, 1.57 open
-    opens: bool  # success when the handles end more (open) or less (close) than 0.5 m apart
-    handle_face: (
-        float  # +1 or -1: the face of the leaves whose handles the hands reach (the side facing them)
+    The defaults are what all four share (their cfgs: 250 steps, scales 0.5 / 0.5, no reset noise; the
+    door at (0, 0, 0.7)).
+    """
+
+    free_base: bool = True
+    hand_euler_zyx: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (3.14159, 1.57, 1.57),
+        (3.14159, -1.57, 1.57),
     )
+    episode_length: int = 250
+    reset_dof_pos_noise: float = 0.0
+    transition_scale: float = 0.5
+    orientation_scale: float = 0.5
+    door_pos: tuple[float, float, float] = (0.0, 0.0, 0.7)
+    # (0, 3.14159, 0) on the inward tasks: the door turned over, so that its leaves open towards the hands.
+    door_euler_zyx: tuple[float, float, float]
+    start_angle: float  # both hinges at reset: 0 closed, 1.57 open
+    opens: bool  # success when the handles end more (opening) or less (closing) than 0.5 m apart
+    handle_face: float  # +1 or -1: the leaves' face whose handles the hands reach (the one facing them)
     reward_offset: float  # the reward's constant term
-    finger_reset_distance: float  # reset when a hand's five fingertips are this far from its handle in sum
+    finger_reset_distance: float  # reset when a hand's fingertips are this far from its handle, in sum
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,28 +123,10 @@ class PenTaskSpec(TaskSpec):
     finger_reset_distance: float = 1.5
 
 
-# Bi-DexHands' door tasks share one door, placed at (0, 0, 0.7); hands and hinge state differ.
-_DOOR_POS = (0.0, 0.0, 0.7)
 _DOOR_INWARD = (0.0, 3.14159, 0.0)  # the original's from_euler_zyx(0, 3.14159, 0)
 _DOOR_OUTWARD = (0.0, 0.0, 0.0)
 _DOOR_HANDS_NEAR = ((0.55, 0.2, 0.6), (0.55, -0.2, 0.6))
-_DOOR_HAND_EULER = ((3.14159, 1.57, 1.57), (3.14159, -1.57, 1.57))
 DOOR_OPEN_ANGLE = 1.57  # the original's closing tasks start both hinges here (not quite the limit pi/2)
-
-
-def _door_task(name: str, **kwargs: object) -> DoorTaskSpec:
-    """A door task with the constants all four share (cfg: 250 steps, scales 0.5 / 0.5, no reset noise)."""
-    shared = dict(
-        name=name,
-        free_base=True,
-        hand_euler_zyx=_DOOR_HAND_EULER,
-        episode_length=250,
-        reset_dof_pos_noise=0.0,
-        transition_scale=0.5,
-        orientation_scale=0.5,
-        door_pos=_DOOR_POS,
-    )
-    return DoorTaskSpec(**(shared | kwargs))  # type: ignore[arg-type]
 
 
 TASKS: dict[str, TaskSpec] = {
@@ -179,8 +171,8 @@ TASKS: dict[str, TaskSpec] = {
         orientation_scale=1.0,
         palm_anchors=((-0.3, -0.55, 0.5), (-0.3, -1.15, 0.5)),
     ),
-    "MuJoCo-ShadowHandDoorOpenInward": _door_task(
-        "MuJoCo-ShadowHandDoorOpenInward",
+    "MuJoCo-ShadowHandDoorOpenInward": DoorTaskSpec(
+        name="MuJoCo-ShadowHandDoorOpenInward",
         hand_pos=_DOOR_HANDS_NEAR,
         door_euler_zyx=_DOOR_INWARD,
         start_angle=0.0,
@@ -189,8 +181,8 @@ TASKS: dict[str, TaskSpec] = {
         reward_offset=2.0,
         finger_reset_distance=1.5,
     ),
-    "MuJoCo-ShadowHandDoorOpenOutward": _door_task(
-        "MuJoCo-ShadowHandDoorOpenOutward",
+    "MuJoCo-ShadowHandDoorOpenOutward": DoorTaskSpec(
+        name="MuJoCo-ShadowHandDoorOpenOutward",
         hand_pos=_DOOR_HANDS_NEAR,
         door_euler_zyx=_DOOR_OUTWARD,
         start_angle=0.0,
@@ -199,8 +191,8 @@ TASKS: dict[str, TaskSpec] = {
         reward_offset=2.0,
         finger_reset_distance=1.5,
     ),
-    "MuJoCo-ShadowHandDoorCloseInward": _door_task(
-        "MuJoCo-ShadowHandDoorCloseInward",
+    "MuJoCo-ShadowHandDoorCloseInward": DoorTaskSpec(
+        name="MuJoCo-ShadowHandDoorCloseInward",
         hand_pos=((0.9, 0.5, 0.6), (0.9, -0.5, 0.6)),
         door_euler_zyx=_DOOR_INWARD,
         start_angle=DOOR_OPEN_ANGLE,
@@ -209,8 +201,8 @@ TASKS: dict[str, TaskSpec] = {
         reward_offset=2.0,
         finger_reset_distance=1.5,
     ),
-    "MuJoCo-ShadowHandDoorCloseOutward": _door_task(
-        "MuJoCo-ShadowHandDoorCloseOutward",
+    "MuJoCo-ShadowHandDoorCloseOutward": DoorTaskSpec(
+        name="MuJoCo-ShadowHandDoorCloseOutward",
         hand_pos=_DOOR_HANDS_NEAR,
         door_euler_zyx=_DOOR_OUTWARD,
         start_angle=DOOR_OPEN_ANGLE,

@@ -38,7 +38,7 @@ N_HAND_DOFS = 24
 N_FINGERTIP_OBS = 13 * len(FINGERTIPS) + 6 * len(FINGERTIPS)  # states + force/torque readings
 OBS_MODES = ("local", "global")
 # The original's hand centre (palm frame + (0, -0.02, 0.08)) and fingertip points (distal frame + (0, 0,
-# 0.02)), which the door and block tasks reward and observe.
+# 0.02)), which the door, block and pen tasks reward and observe.
 PALM_CENTRE_OFFSET = np.array([0.0, -0.02, 0.08])
 FINGERTIP_OFFSET = np.array([0.0, 0.0, 0.02])
 
@@ -58,7 +58,7 @@ class DexHandsVecEnv:
 
     tail_dim: int  # the task's observation tail after the two hand blocks
     # The base position in a hand's block: its root (the mount) in the Catch tasks, its centre point
-    # (PALM_CENTRE_OFFSET) in the door and block tasks, as the originals observe them.
+    # (PALM_CENTRE_OFFSET) in the door, block and pen tasks, as the originals observe them.
     base_at_palm_centre: bool = False
     _kinds: dict[type[TaskSpec], type[DexHandsVecEnv]] = {}
 
@@ -114,7 +114,7 @@ class DexHandsVecEnv:
             base + [self.model.joint(j).name.removeprefix(prefix) for j in self._actuated_joints[h]]
             for h, prefix in enumerate(HAND_PREFIXES)
         ]
-        # Hand 0 acts first: it throws the egg, and places the base block of the stack.
+        # Hand 0 acts first: it throws the egg, places the base block of the stack, pulls the cap.
         self.default_order = [0, 1]
         self.specialization_order = [0, 1]
 
