@@ -7,7 +7,7 @@ import numpy as np
 
 from madpo.envs.dexhands import formulas
 from madpo.envs.dexhands.scene import BLOCK_PREFIXES, BlockStackTaskSpec, quat_from_euler_zyx
-from madpo.envs.dexhands.vec_env import VEL_OBS_SCALE, DexHandsVecEnv
+from madpo.envs.dexhands.vec_env import DexHandsVecEnv
 
 
 class BlockStackVecEnv(DexHandsVecEnv, spec_type=BlockStackTaskSpec):
@@ -38,11 +38,7 @@ class BlockStackVecEnv(DexHandsVecEnv, spec_type=BlockStackTaskSpec):
         return pos[:, 0], pos[:, 1]
 
     def _tail(self) -> np.ndarray:
-        lin, ang = self._com_velocity(self._block_bodies)
-        parts = []
-        for k, body in enumerate(self._block_bodies):
-            parts += [*self._body_pose(body), lin[:, k], VEL_OBS_SCALE * ang[:, k]]
-        return np.concatenate(parts, axis=-1)
+        return np.concatenate([self._object_state(body) for body in self._block_bodies], axis=-1)
 
     def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         block1, block2 = self.blocks()

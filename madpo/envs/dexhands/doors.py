@@ -7,7 +7,7 @@ import numpy as np
 
 from madpo.envs.dexhands import formulas
 from madpo.envs.dexhands.scene import DOOR_HANDLE_STANDOFF, DOOR_LEAVES, DOOR_PREFIX, DoorTaskSpec
-from madpo.envs.dexhands.vec_env import VEL_OBS_SCALE, DexHandsVecEnv
+from madpo.envs.dexhands.vec_env import DexHandsVecEnv
 
 
 class DoorVecEnv(DexHandsVecEnv, spec_type=DoorTaskSpec):
@@ -48,10 +48,8 @@ class DoorVecEnv(DexHandsVecEnv, spec_type=DoorTaskSpec):
         return self._batch["qpos"][:, self._hinge_qpos]
 
     def _tail(self) -> np.ndarray:
-        pos, rot = self._body_pose(self._door_root)
-        lin, ang = self._com_velocity(np.array([self._door_root]))
         right, left = self.handles()
-        return np.concatenate([pos, rot, lin[:, 0], VEL_OBS_SCALE * ang[:, 0], left, right], axis=-1)
+        return np.concatenate([self._object_state(self._door_root), left, right], axis=-1)
 
     def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         right, left = self.handles()

@@ -7,7 +7,7 @@ import numpy as np
 
 from madpo.envs.dexhands import formulas
 from madpo.envs.dexhands.scene import PEN_PREFIX, PenTaskSpec, quat_from_euler_zyx
-from madpo.envs.dexhands.vec_env import VEL_OBS_SCALE, DexHandsVecEnv
+from madpo.envs.dexhands.vec_env import DexHandsVecEnv
 
 # Where the original reads its two handles: the cap's frame + (0, -0.1, 0), the middle of the cap, and the
 # body's frame + (0, 0.07, 0), the middle of the barrel the cap leaves free.
@@ -53,10 +53,8 @@ class PenVecEnv(DexHandsVecEnv, spec_type=PenTaskSpec):
         return self._batch["qpos"][:, self._cap_qpos]
 
     def _tail(self) -> np.ndarray:
-        pos, rot = self._body_pose(self._pen_base)
-        lin, ang = self._com_velocity(np.array([self._pen_base]))
         cap, body = self.handles()
-        return np.concatenate([pos, rot, lin[:, 0], VEL_OBS_SCALE * ang[:, 0], cap, body], axis=-1)
+        return np.concatenate([self._object_state(self._pen_base), cap, body], axis=-1)
 
     def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cap, body = self.handles()

@@ -340,6 +340,12 @@ class DexHandsVecEnv:
         """World position and xyzw quaternion of one body in every copy."""
         return self._batch["xpos"][:, body], formulas.wxyz_to_xyzw(self._batch["xquat"][:, body])
 
+    def _object_state(self, body: int) -> np.ndarray:
+        """A body's position, xyzw orientation, linear and angular velocity (x VEL_OBS_SCALE) [n, 13]: the
+        block the originals observe of each object."""
+        lin, ang = self._com_velocity(np.array([body]))
+        return np.concatenate([*self._body_pose(body), lin[:, 0], VEL_OBS_SCALE * ang[:, 0]], axis=-1)
+
     def _hand_points(self, h: int) -> tuple[np.ndarray, np.ndarray]:
         """Hand h's centre point [n, 3] and five fingertip points [n, 5, 3], as the original reads them."""
         b = self._batch
@@ -511,19 +517,9 @@ class EggVecEnv(DexHandsVecEnv, spec_type=EggTaskSpec):
         return formulas.wxyz_to_xyzw(self._batch["xquat"][:, self._egg_body])
 
     def _tail(self) -> np.ndarray:
-        lin, ang = self._com_velocity(np.array([self._egg_body]))
-        object_rot = self._object_rot()
+        rot_diff = formulas.quat_mul(self._object_rot(), formulas.quat_conjugate(self._goal_rot))
         return np.concatenate(
-            [
-                self._object_pos(),
-                object_rot,
-                lin[:, 0],
-                VEL_OBS_SCALE * ang[:, 0],
-                self._goal_pos,
-                self._goal_rot,
-                formulas.quat_mul(object_rot, formulas.quat_conjugate(self._goal_rot)),
-            ],
-            axis=-1,
+            [self._object_state(self._egg_body), self._goal_pos, self._goal_rot, rot_diff], axis=-1
         )
 
     def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
