@@ -567,14 +567,14 @@ def test_bad_arguments_and_actions_fail_with_one_line_errors() -> None:
 
 
 # ----------------------------------------------------------------------------------------------- sweep
-@pytest.mark.slow  # composes all 75 cells' configs
-def test_main_sweep_is_three_ports_by_five_algorithms_by_five_seeds_with_tables_3_and_4() -> None:
+@pytest.mark.slow  # composes all 250 cells' configs
+def test_main_sweep_is_the_ten_ports_by_five_algorithms_by_five_seeds_with_tables_3_and_4() -> None:
     from harness.sweep import expand, load_sweep
 
     cells = expand(load_sweep("sweeps/dexhands_main.yaml"))
     assert sorted({(c.env, c.algo, c.seed) for c in cells}) == sorted(
         (env, algo, seed)
-        for env in THROW_TASKS
+        for env in MUJOCO_DEXHANDS_SCENARIOS
         for algo in ("happo", "mappo", "hatrpo", "a2po", "madpo")
         for seed in range(1, 6)
     )
