@@ -17,7 +17,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
+from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError, check_scenario
 from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
@@ -25,7 +25,6 @@ CONF_DIR = Path(__file__).parent / "conf"
 ORDERS = ("random", "default", "specialization")
 INCENTIVES = ("cs", "kl", "entropy", "none")
 KERNEL_ACTIONS = ("executed", "raw")  # MADPO: what its action kernels compare
-OBS_MODES = ("global", "local")
 ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
 
 
@@ -287,7 +286,7 @@ def validate(cfg: DictConfig) -> None:
             _require(
                 ok, key, sizes if sizes is not None else value, "must be a non-empty list of integers >= 1"
             )
-        elif _is_number(value):
+        elif is_number(value):
             raise ConfigError(
                 f"{key}={value!r}: no range is declared for this numeric key (madpo.config.BOUNDS)"
             )
@@ -326,7 +325,8 @@ def validate(cfg: DictConfig) -> None:
         _require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
+    """An int or a float, not a bool (which Python counts as an int)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
