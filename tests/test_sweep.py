@@ -369,7 +369,7 @@ def test_dry_run_prints_the_grid_and_writes_nothing(tmp_path: Path) -> None:
 
 
 def test_every_seed_gets_the_config_compose_config_makes(tmp_path: Path) -> None:
-    from madpo.config import compose_config
+    from madpo.config import compose_config, to_yaml
 
     cells = expand_text(
         tmp_path,
@@ -387,4 +387,4 @@ def test_every_seed_gets_the_config_compose_config_makes(tmp_path: Path) -> None
                 f"seed={cell.seed}",
             ]
         )
-        assert cell.config_yaml == sweeps.to_yaml(direct)
+        assert cell.config_yaml == to_yaml(direct)

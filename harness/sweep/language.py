@@ -1,4 +1,4 @@
-"""Sweep files: schema, strict parsing, expansion into cells, and running a sweep's cells.
+"""The sweep file language: its schema, and strict parsing of a sweep file into a SweepSpec.
 
 A sweep file (sweeps/*.yaml) is one YAML mapping:
 
@@ -32,27 +32,24 @@ Patterns match the cell's resolved config: keys are config paths (`algo.lam`, `t
 shorthands algo, env (or scenario) and seed; a value is one value or a list of accepted values.
 Later override sources win: overrides < per_scenario < per_algorithm < the grid's < axes.
 
-Validation is strict and happens before anything runs: every cell's config is composed with
-madpo.config.compose_config; any problem is one line "sweeps/x.yaml: <key>: <what>".
+Validation is strict and happens before anything runs: load_sweep checks the file's shape here, then
+harness.sweep.expand composes every cell's config with madpo.config.compose_config; any problem is one
+line "sweeps/x.yaml: <key>: <what>".
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-from omegaconf import DictConfig, OmegaConf
 
-from harness import runstate
-from harness.executors import Executor, ExecutorSettings, SlurmSettings
-from harness.runstate import GRID_FILE, SWEEP_FILE
-from madpo.config import CONF_DIR, SEED, ConfigError, algorithms, budgets, compose_config, to_yaml, validate
+from harness.executors import ExecutorSettings, SlurmSettings
+from madpo.config import SEED, algorithms, budgets, is_number
 from madpo.envs.catalog import ScenarioError, check_scenario
 
 TOP_KEYS = (
@@ -89,11 +86,15 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 MAX_NAME_LENGTH = 100  # a directory name, well under the file systems' 255 bytes
 # A grid bigger than this is almost always a typo (`seeds: 100000000`); `max_cells:` raises the limit.
 DEFAULT_MAX_CELLS = 5000
-FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
 class SweepError(ValueError):
     """Bad sweep input; the message is one line "<file>: <key>: <what>"."""
+
+
+def sweep_error(path: Path, key: str, what: str) -> SweepError:
+    """The error for `key` of the sweep file at `path`; `what` is folded onto one line."""
+    return SweepError(f"{path}: {key}: {' '.join(what.split())}")
 
 
 @dataclass(frozen=True)
@@ -140,32 +141,6 @@ class SweepSpec:
     executor: ExecutorSettings = field(default_factory=ExecutorSettings)
 
 
-@dataclass(frozen=True)
-class Cell:
-    """One run of the grid, fully resolved."""
-
-    cell_id: str
-    sweep: str
-    algo: str
-    env: str
-    seed: int
-    overrides: dict[str, Any]  # the sweep's overrides for this cell (key -> value), beyond algo/env/seed
-    config: DictConfig
-    grid: str | None = None
-
-    @property
-    def config_yaml(self) -> str:
-        return to_yaml(self.config)
-
-    @property
-    def total_steps(self) -> int:
-        return int(self.config.budget.total_steps)
-
-
-# ---------------------------------------------------------------------------------------------------
-# parsing
-
-
 class _StrictLoader(yaml.SafeLoader):
     """SafeLoader that rejects duplicate keys instead of silently keeping the last one."""
 
@@ -196,7 +171,7 @@ class _Parser:
         self.max_cells = max_cells
 
     def error(self, key: str, what: str) -> SweepError:
-        return SweepError(f"{self.path}: {key}: {' '.join(what.split())}")
+        return sweep_error(self.path, key, what)
 
     def mapping(self, value: Any, key: str, allowed: Iterable[str] | None = None) -> dict[str, Any]:
         if not isinstance(value, dict):
@@ -341,7 +316,7 @@ class _Parser:
                 if v is not None and not isinstance(v, str):
                     raise self.error(where, f"must be a partition name, got {_type_name(v)}")
             elif k == "mem_gb":
-                if v is not None and (not _is_number(v) or v <= 0):
+                if v is not None and (not is_number(v) or v <= 0):
                     raise self.error(where, f"must be a positive number, got {v!r}")
             elif k == "additional":
                 v = self.mapping(v, where)
@@ -358,10 +333,6 @@ def _type_name(value: Any) -> str:
     return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean"}.get(
         type(value), type(value).__name__
     )
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
@@ -477,326 +448,3 @@ def _all_scenarios() -> tuple[str, ...]:
     from madpo.envs.catalog import ISAAC_DEXHANDS_SCENARIOS, runnable_scenarios
 
     return runnable_scenarios() + ISAAC_DEXHANDS_SCENARIOS
-
-
-# ---------------------------------------------------------------------------------------------------
-# expansion
-
-
-def hydra_value(value: Any) -> str:
-    """A Python value as Hydra override syntax."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(hydra_value(v) for v in value) + "]"
-    raise TypeError(f"cannot express {type(value).__name__} as an override")
-
-
-def _lookup(cfg: DictConfig, key: str) -> tuple[bool, Any]:
-    node: Any = cfg
-    for part in key.split("."):
-        if not isinstance(node, DictConfig) or part not in node:
-            return False, None
-        node = node[part]
-    if isinstance(node, DictConfig):
-        return True, OmegaConf.to_container(node)
-    if OmegaConf.is_list(node):
-        return True, OmegaConf.to_container(node)
-    return True, node
-
-
-def _coerce(default: Any, value: Any) -> tuple[bool, Any, str]:
-    """Check `value` against the type of the config's `default`; return (ok, value to use, expected type)."""
-    if default is None:
-        return True, value, "any"
-    if isinstance(default, bool):
-        return isinstance(value, bool), value, "a boolean"
-    if isinstance(default, int):
-        return isinstance(value, int) and not isinstance(value, bool), value, "an integer"
-    if isinstance(default, float):
-        # YAML 1.1 reads 1e-4 (no dot) as a string: accept it where the config holds a number.
-        if isinstance(value, str) and FLOAT_RE.match(value.strip()):
-            return True, float(value), "a number"
-        # An int where a float belongs is the same setting, so it must give the same cell id.
-        return _is_number(value), float(value) if _is_number(value) else value, "a number"
-    if isinstance(default, str):
-        return isinstance(value, str), value, "a string"
-    if isinstance(default, list):
-        return isinstance(value, list), value, "a list"
-    if isinstance(default, dict):
-        return False, value, "a mapping (set its keys one by one)"
-    return True, value, "any"
-
-
-def seed_is_independent() -> bool:
-    """Whether no config file interpolates `seed`, so a config's other values cannot depend on it.
-
-    Then each cell's seeds share one composition: the others are the composed config with only its seed
-    replaced and validated again, which saves a Hydra composition (~60 ms) per seed on big grids.
-    """
-    pattern = re.compile(r"\$\{[^}]*\bseed\b")
-    return not any(pattern.search(p.read_text()) for p in CONF_DIR.rglob("*.yaml"))
-
-
-class _Composer:
-    """Composes cell configs with compose_config; the base config of each (algo, env) checks overrides."""
-
-    def __init__(self, spec: SweepSpec) -> None:
-        self.spec = spec
-        self.parser = _Parser(spec.path)
-        self._configs: dict[tuple[str, ...], DictConfig] = {}
-        self._seed_independent = seed_is_independent()
-
-    def _compose(self, strings: list[str]) -> DictConfig:
-        key = tuple(strings)
-        if key not in self._configs:
-            self._configs[key] = compose_config(strings)
-        return self._configs[key]
-
-    def _strings(self, algo: str, env: str, values: dict[str, Any], seed: int) -> list[str]:
-        strings = [f"algo={algo}", f"env={env}", f"budget={self.spec.budget}"]
-        return strings + [f"{k}={hydra_value(v)}" for k, v in values.items()] + [f"seed={seed}"]
-
-    def base(self, algo: str, env: str, seed: int) -> DictConfig:
-        """The config without the sweep's overrides (composed once: a grid without overrides reuses it)."""
-        try:
-            return self._compose(self._strings(algo, env, {}, seed))
-        except ConfigError as exc:
-            raise self.parser.error(f"algo={algo}, env={env}", str(exc)) from None
-
-    def check(self, algo: str, env: str, seed: int, overrides: list[Override]) -> dict[str, Any]:
-        """Check every override key exists and has the right type; return key -> value (coerced)."""
-        base = self.base(algo, env, seed)
-        values: dict[str, Any] = {}
-        for item in overrides:
-            found, default = _lookup(base, item.key)
-            if not found:
-                raise self.parser.error(
-                    item.origin,
-                    f"no config key {item.key!r} for algo={algo}, env={env} (the config tree lacks it)",
-                )
-            ok, value, expected = _coerce(default, item.value)
-            if not ok:
-                raise self.parser.error(
-                    item.origin, f"must be {expected} like the config's {default!r}, got {item.value!r}"
-                )
-            values[item.key] = value
-        return values
-
-    def compose(
-        self, algo: str, env: str, seeds: tuple[int, ...], values: dict[str, Any], origins: dict[str, str]
-    ) -> list[DictConfig]:
-        """The resolved config of each seed, composed and validated by compose_config."""
-        configs: list[DictConfig] = []
-        for seed in seeds:
-            try:
-                if configs and self._seed_independent:
-                    configs.append(_with_seed(configs[0], seed))
-                else:
-                    configs.append(self._compose(self._strings(algo, env, values, seed)))
-            except ConfigError as exc:
-                raise self.parser.error(self._origin_of(str(exc), origins), str(exc)) from None
-        return configs
-
-    def _origin_of(self, message: str, origins: dict[str, str]) -> str:
-        for key, origin in origins.items():
-            if f"'{key}'" in message or message.startswith(f"{key}="):
-                return origin
-        return "config"
-
-
-def _with_seed(cfg: DictConfig, seed: int) -> DictConfig:
-    data = OmegaConf.to_container(cfg)
-    data["seed"] = seed
-    derived = OmegaConf.create(data)
-    validate(derived)
-    OmegaConf.set_readonly(derived, True)
-    OmegaConf.set_struct(derived, True)
-    return derived
-
-
-def expand(spec: SweepSpec) -> list[Cell]:
-    """Every cell of the sweep, each config composed and validated, duplicates dropped, filters applied;
-    seed by seed (all of seed 1's cells, then seed 2's, ...), the file's order within a seed.
-
-    Raises SweepError (one line, naming the file and the key) before anything runs.
-    """
-    composer = _Composer(spec)
-    cells: dict[str, Cell] = {}
-    for grid in spec.grids:
-        axis_keys = [k for k, _ in grid.axes]
-        for algo, env in itertools.product(grid.algorithms, grid.scenarios):
-            for combo in itertools.product(*(values for _, values in grid.axes)):
-                overrides = [
-                    *grid.overrides,
-                    *grid.per_scenario.get(env, ()),
-                    *grid.per_algorithm.get(algo, ()),
-                    *(
-                        Override(k, v, f"{_axis_origin(spec, grid)}.{k}")
-                        for k, v in zip(axis_keys, combo, strict=True)
-                    ),
-                ]
-                values = composer.check(algo, env, grid.seeds[0], overrides)
-                origins = {item.key: item.origin for item in overrides}
-                configs = composer.compose(algo, env, grid.seeds, values, origins)
-                for seed, cfg in zip(grid.seeds, configs, strict=True):
-                    cell_id = runstate.cell_id(algo, env, seed, to_yaml(cfg))
-                    if cell_id not in cells:
-                        cells[cell_id] = Cell(
-                            cell_id, spec.name, algo, env, seed, dict(values), cfg, grid.name
-                        )
-    _check_patterns(spec, list(cells.values()))
-    kept = [
-        cell
-        for cell in cells.values()
-        if (not spec.include or any(_matches(p, cell.config) for p in spec.include))
-        and not any(_matches(p, cell.config) for p in spec.exclude)
-    ]
-    if not kept:
-        raise _Parser(spec.path).error("include/exclude", "no cell is left after the filters")
-    # Seed-major order: a sweep cut short (a session ends, a deadline passes) has then run the same seeds
-    # of every arm, which is what a comparison needs; within a seed, the file's order is kept.
-    seed_rank = {seed: i for i, seed in enumerate(dict.fromkeys(cell.seed for cell in kept))}
-    return sorted(kept, key=lambda cell: seed_rank[cell.seed])
-
-
-def _axis_origin(spec: SweepSpec, grid: Grid) -> str:
-    if grid.name is None:
-        return "axes"
-    index = spec.grids.index(grid)
-    return f"grids[{index}].axes"
-
-
-def _check_patterns(spec: SweepSpec, cells: list[Cell]) -> None:
-    parser = _Parser(spec.path)
-    for pattern in [*spec.include, *spec.exclude]:
-        for key in pattern.values:
-            if not any(_lookup(cell.config, key)[0] for cell in cells):
-                raise parser.error(f"{pattern.origin}.{key}", "not a config key of any cell of the sweep")
-
-
-def _matches(pattern: Pattern, cfg: DictConfig) -> bool:
-    for key, accepted in pattern.values.items():
-        found, value = _lookup(cfg, key)
-        if not found or not any(_same_value(value, a) for a in accepted):
-            return False
-    return True
-
-
-def _same_value(value: Any, accepted: Any) -> bool:
-    if _is_number(value) and _is_number(accepted):
-        return float(value) == float(accepted)
-    return value == accepted
-
-
-# ---------------------------------------------------------------------------------------------------
-# cells on disk
-
-
-@dataclass(frozen=True)
-class CellPlan:
-    cell: Cell
-    cell_dir: Path
-    status: str  # effective status before this run: pending, interrupted, running (elsewhere), done, failed
-    action: str  # "run", "resume", "skip"
-
-
-def sweep_dir(results_dir: Path, name: str) -> Path:
-    return Path(results_dir) / name
-
-
-def prepare(
-    spec: SweepSpec, cells: list[Cell], results_dir: Path, rerun_failed: bool = False
-) -> list[CellPlan]:
-    """Create the cells' directories (config.yaml, state.json) where missing and decide what each needs.
-
-    Existing cells keep everything they have; with `rerun_failed`, failed cells go back to pending.
-    """
-    root = sweep_dir(results_dir, spec.name)
-    root.mkdir(parents=True, exist_ok=True)
-    runstate.write_text_atomic(root / SWEEP_FILE, spec.text)
-    runstate.write_json_atomic(
-        root / GRID_FILE,
-        {
-            "sweep": spec.name,
-            "budget": spec.budget,
-            "source": str(spec.path),
-            "cells": [c.cell_id for c in cells],
-        },
-    )
-    return [_prepare_cell(cell, root / cell.cell_id, rerun_failed) for cell in cells]
-
-
-def _prepare_cell(cell: Cell, cell_dir: Path, rerun_failed: bool) -> CellPlan:
-    cell_dir.mkdir(exist_ok=True)
-    # Only the lock holder writes a cell's state, so a sweep starting beside a running one cannot
-    # overwrite the state of a cell the other is running.
-    with runstate.holding_lock(cell_dir) as free:
-        if not free:
-            return CellPlan(cell, cell_dir, "running", "skip")
-        if not (cell_dir / runstate.STATE_FILE).exists():
-            runstate.write_text_atomic(cell_dir / runstate.CONFIG_FILE, cell.config_yaml)
-            state = runstate.new_state(
-                cell.cell_id, cell.sweep, cell.algo, cell.env, cell.seed, cell.overrides, cell.total_steps
-            )
-            if cell.grid is not None:
-                state["grid"] = cell.grid
-            runstate.write_state(cell_dir, state)
-        try:
-            state = runstate.read_state(cell_dir)
-        except runstate.RunStateError as exc:
-            raise SweepError(
-                f"{exc}; delete that file to start the cell again (its checkpoint and log are kept)"
-            ) from None
-        if not (cell_dir / runstate.CONFIG_FILE).exists():
-            runstate.write_text_atomic(cell_dir / runstate.CONFIG_FILE, cell.config_yaml)
-        status = runstate.effective_status(state, locked=False)
-        if status == "failed" and rerun_failed:
-            # It goes on from its last checkpoint, like an interrupted cell (delete the cell to start over).
-            runstate.update_state(cell_dir, status="pending")
-        elif status in ("done", "failed"):
-            return CellPlan(cell, cell_dir, status, "skip")
-        action = "resume" if (cell_dir / runstate.CHECKPOINT_FILE).exists() else "run"
-        return CellPlan(cell, cell_dir, status, action)
-
-
-def cell_status_on_disk(cell_dir: Path) -> str:
-    """A cell's effective status without creating anything ("new" when it has no directory yet)."""
-    if not (cell_dir / runstate.STATE_FILE).exists():
-        return "new"
-    try:
-        state = runstate.read_state(cell_dir)
-    except runstate.RunStateError:
-        return "damaged"
-    return runstate.effective_status(state, runstate.is_locked(cell_dir))
-
-
-def run_cells(
-    plans: list[CellPlan],
-    executor: Executor,
-    on_tick: Callable[[], None] | None = None,
-    tick_seconds: float = 1.0,
-) -> dict[str, str]:
-    """Submit every planned cell that needs running and wait for them; {cell_id: result}.
-
-    Cells planned as "skip" are left alone. KeyboardInterrupt propagates after the executor has been
-    shut down, which leaves every unfinished cell resumable.
-    """
-    to_run = [plan.cell_dir for plan in plans if plan.action != "skip"]
-    try:
-        jobs = executor.map_cells(to_run)
-        return executor.wait(jobs, on_tick, tick_seconds)
-    finally:
-        executor.shutdown()
