@@ -1,18 +1,25 @@
-"""The `madpo` command line. Each command lives in harness/commands/<name>.py and registers on `app`.
+"""The `madpo` command line: the app, its root options, and the registration of every command.
 
-A command parses its arguments and calls a library function; it holds no logic itself.
+Each command lives in harness/commands/<name>.py as a plain function; it parses its arguments and calls a
+library function, holding no logic itself. The command modules import only light modules at start-up
+(the learning and reporting stack loads inside the commands that need it, see tests/test_startup.py).
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
 from typing import Annotated
 
 import typer
 
-import harness.commands
 import madpo
+from harness.commands.envs import envs
+from harness.commands.eval import eval_run
+from harness.commands.export import export_app
+from harness.commands.ls import ls_command
+from harness.commands.report import report
+from harness.commands.status import status_command
+from harness.commands.sweep import sweep_command
+from harness.commands.train import train
 
 app = typer.Typer(
     name="madpo",
@@ -41,9 +48,15 @@ def _root(
     """MADPO and its baselines on Multi-Agent MuJoCo: train runs, sweep grids, build reports."""
 
 
-# Every module in harness/commands registers its commands on `app` when imported.
-for _module in pkgutil.iter_modules(harness.commands.__path__):
-    importlib.import_module(f"harness.commands.{_module.name}")
+# `madpo --help` lists the commands in this order, then the groups.
+app.command("envs")(envs)
+app.command("eval")(eval_run)
+app.command("ls")(ls_command)
+app.command("report")(report)
+app.command("status")(status_command)
+app.command("sweep")(sweep_command)
+app.command("train")(train)
+app.add_typer(export_app, name="export")
 
 
 def main() -> None:

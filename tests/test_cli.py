@@ -1,10 +1,13 @@
-"""The command line's own options: -h beside --help on every command, and --version."""
+"""The command line's own options: -h beside --help on every command, --version; and its command list."""
 
 from __future__ import annotations
+
+import pkgutil
 
 import pytest
 from typer.testing import CliRunner
 
+import harness.commands
 import madpo
 from harness.cli import app
 
@@ -22,3 +25,12 @@ def test_dash_h_is_help_on_every_command(command: list[str]) -> None:
     assert short.exit_code == 0 and long.exit_code == 0
     assert short.stdout == long.stdout
     assert "Usage: madpo" in short.stdout
+
+
+def test_every_command_module_is_registered_on_the_app() -> None:
+    # cli.py lists the commands by hand (the modules do not import it), so a new module must be added there.
+    groups = [group.typer_instance for group in app.registered_groups]
+    commands = [*app.registered_commands, *(c for g in groups for c in g.registered_commands)]
+    registered = {command.callback.__module__ for command in commands}
+    modules = {f"harness.commands.{m.name}" for m in pkgutil.iter_modules(harness.commands.__path__)}
+    assert registered == modules

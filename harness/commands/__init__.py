@@ -1,1 +1,2 @@
-"""One module per `madpo` command; each does `from harness.cli import app` and decorates its function."""
+"""One module per `madpo` command, each defining its command function(s); harness/cli.py registers them
+on the app, so no command module imports the command line."""

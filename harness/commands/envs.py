@@ -5,7 +5,6 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from harness.cli import app
 from harness.console import console, fail, fitted_table
 from madpo.envs.info import ScenarioInfo, scenario_table
 
@@ -49,7 +48,6 @@ def scenarios_caption(agent_obsk: int) -> str:
     )
 
 
-@app.command()
 def envs(
     agent_obsk: int = typer.Option(1, "--agent-obsk", help="Neighbourhood depth of local observations."),
 ) -> None:

@@ -8,7 +8,6 @@ from typing import Annotated
 
 import typer
 
-from harness.cli import app
 from harness.console import console, fail
 
 
@@ -21,7 +20,6 @@ def _choose_offscreen_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
-@app.command("eval")
 def eval_run(
     run_dir: Annotated[Path, typer.Argument(help="A run directory (madpo train's, or a sweep's cell)")],
     checkpoint: Annotated[

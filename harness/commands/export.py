@@ -7,11 +7,9 @@ from typing import Annotated
 
 import typer
 
-from harness.cli import app
 from harness.console import console, fail
 
 export_app = typer.Typer(help="Convert run logs for other tools.", no_args_is_help=True)
-app.add_typer(export_app, name="export")
 
 
 @export_app.command("tensorboard")

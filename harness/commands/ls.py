@@ -8,12 +8,10 @@ from typing import Annotated
 
 import typer
 
-from harness.cli import app
 from harness.console import console, fitted_table
 from harness.progress import STATUS_ORDER, list_sweeps
 
 
-@app.command("ls")
 def ls_command(
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),
 ) -> None:

@@ -7,12 +7,10 @@ from typing import Annotated
 
 import typer
 
-from harness.cli import app
 from harness.console import console, err_console, fail
 from harness.report import EXPORT_FORMATS, NORMALIZATIONS
 
 
-@app.command()
 def report(
     sweeps: Annotated[
         list[str] | None, typer.Argument(help="Sweeps under --results-dir (default: all)")

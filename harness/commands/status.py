@@ -10,7 +10,6 @@ from typing import Annotated
 import typer
 
 from harness import runstate
-from harness.cli import app
 from harness.console import console, fail
 from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, summary_line
 
@@ -43,7 +42,6 @@ def _reconcile_with_slurm(root: Path) -> None:
         console.print(f"madpo: warning: could not ask Slurm about the sweep's cells: {exc}", markup=False)
 
 
-@app.command("status")
 def status_command(
     sweep: Annotated[str, typer.Argument(help="Sweep name (as in results/<name>) or its directory")],
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),

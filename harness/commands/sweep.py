@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from harness.cli import app
 from harness.console import console, fail, fail_unwritable, fitted_table
 from harness.executors import EXECUTORS, ExecutorError, make_executor
 from harness.progress import LiveView, format_duration, read_snapshot, summary_line
@@ -25,7 +24,6 @@ def _interrupt_on_sigterm(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
-@app.command("sweep")
 def sweep_command(
     path: Annotated[Path, typer.Argument(help="The sweep file, e.g. sweeps/smoke.yaml")],
     workers: Annotated[

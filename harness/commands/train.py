@@ -8,7 +8,6 @@ from typing import Any
 
 import typer
 
-from harness.cli import app
 from harness.console import console, fail, fail_unwritable
 
 
@@ -37,7 +36,6 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     os.replace(tmp, path)
 
 
-@app.command()
 def train(
     overrides: list[str] = typer.Argument(  # noqa: B008 -- typer's declaration style
         None, help="Hydra overrides, e.g. algo=madpo env=HalfCheetah-6x1 seed=1 budget=smoke algo.lam=0.2"
