@@ -34,16 +34,19 @@ from typing import Any
 
 import madpo
 
+# madpo owns the names of the files it writes into or reads from a run directory; re-exported here
+# so the harness finds every name of a cell directory in one module.
+from madpo.run_files import CHECKPOINT_FILE as CHECKPOINT_FILE
+from madpo.run_files import CONFIG_FILE as CONFIG_FILE
+
 STATUSES = ("pending", "running", "done", "failed")
 # What `effective_status` can report besides STATUSES: a "running" cell whose process is gone.
 INTERRUPTED = "interrupted"
 
 STATE_FILE = "state.json"
-CONFIG_FILE = "config.yaml"
 PROGRESS_FILE = "progress.json"
 LOCK_FILE = "lock"
 LOG_FILE = "run.mcap"
-CHECKPOINT_FILE = "checkpoint.pt"
 
 ID_HASH_CHARS = 12
 

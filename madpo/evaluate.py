@@ -32,8 +32,8 @@ from madpo import metrics as M
 from madpo.algos.base import Diverged
 from madpo.nets import GaussianActor, StackedActors, non_finite_actions
 from madpo.observations import Observations
+from madpo.run_files import POLICIES_DIR
 
-POLICIES = "policies"  # run_dir/policies/iteration_000025.pt: the policies evaluated after iteration 25
 POLICY_FORMAT = 1
 _POLICY_FILE = re.compile(r"^iteration_(\d{6,})\.pt$")
 EVAL_STREAM = 0x6576616C  # "eval": the seed stream of evaluation copies, apart from the training copies'
@@ -138,12 +138,12 @@ class Evaluator:
 
 
 def policy_path(run_dir: Path, iteration: int) -> Path:
-    return Path(run_dir) / POLICIES / f"iteration_{iteration:06d}.pt"
+    return Path(run_dir) / POLICIES_DIR / f"iteration_{iteration:06d}.pt"
 
 
 def saved_policies(run_dir: Path) -> dict[int, Path]:
     """iteration -> file of every policy snapshot kept in run_dir, oldest first."""
-    folder = Path(run_dir) / POLICIES
+    folder = Path(run_dir) / POLICIES_DIR
     found = {}
     if folder.is_dir():
         for path in folder.iterdir():

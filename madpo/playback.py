@@ -19,9 +19,9 @@ from omegaconf import DictConfig, OmegaConf
 from madpo import checkpoint
 from madpo.algos.base import make_actor
 from madpo.evaluate import Evaluation, Evaluator, load_policies, saved_policies
-from madpo.train import CHECKPOINT, env_spec
+from madpo.run_files import CHECKPOINT_FILE, CONFIG_FILE
+from madpo.train import env_spec
 
-CONFIG = "config.yaml"
 VIDEO_SIZE = (480, 640)  # height, width
 
 
@@ -38,9 +38,11 @@ class Playback:
 
 
 def _load_config(run_dir: Path) -> DictConfig:
-    path = run_dir / CONFIG
+    path = run_dir / CONFIG_FILE
     if not path.is_file():
-        raise PlaybackError(f"{run_dir}: no {CONFIG}; give a run directory (made by madpo train or a sweep)")
+        raise PlaybackError(
+            f"{run_dir}: no {CONFIG_FILE}; give a run directory (made by madpo train or a sweep)"
+        )
     try:
         cfg = OmegaConf.load(path)
     except Exception as exc:  # noqa: BLE001 -- any parse failure is the same one-line error
@@ -62,7 +64,7 @@ def _actor_states(run_dir: Path, iteration: int | None) -> tuple[list[dict[str, 
                     "log.keep_checkpoints sets how many)"
                 )
             return load_policies(kept[iteration])["actors"], iteration, kept[iteration]
-        last = run_dir / CHECKPOINT
+        last = run_dir / CHECKPOINT_FILE
         newest = max(kept) if kept else None
         if last.is_file():
             payload = checkpoint.load(last)
@@ -73,7 +75,7 @@ def _actor_states(run_dir: Path, iteration: int | None) -> tuple[list[dict[str, 
             return load_policies(kept[newest])["actors"], newest, kept[newest]
     except checkpoint.CheckpointError as exc:
         raise PlaybackError(str(exc)) from None
-    raise PlaybackError(f"{run_dir}: no {CHECKPOINT} and no kept policies to play")
+    raise PlaybackError(f"{run_dir}: no {CHECKPOINT_FILE} and no kept policies to play")
 
 
 def _checkpoint_actors(payload: dict[str, Any], path: Path) -> list[dict[str, Any]]:

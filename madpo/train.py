@@ -32,9 +32,9 @@ from madpo.data import EnvSpec
 from madpo.evaluate import Evaluator, is_due, save_policies
 from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
 from madpo.observations import Observations
+from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MetricSink
 
-CHECKPOINT = "checkpoint.pt"
 CHECKPOINT_FORMAT = 2  # 2: digest header, weights-only body (madpo.checkpoint)
 # Config groups that may change between attempts of one run (extend the budget, log or evaluate more
 # often): none of them changes the training computation (evaluation has its own env copies and seeds).
@@ -184,7 +184,7 @@ def train_run(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path = run_dir / CHECKPOINT
+    ckpt_path = run_dir / CHECKPOINT_FILE
     payload = _load_checkpoint(ckpt_path, cfg) if ckpt_path.exists() else None
     venv, algo, collector = build(cfg)
     evaluator = None
@@ -314,7 +314,7 @@ def _loop(
         sink.flush()
         if (iteration + 1) % cfg.log.checkpoint_every == 0 or iteration + 1 == n_iterations:
             checkpoint.save(
-                run_dir / CHECKPOINT,
+                run_dir / CHECKPOINT_FILE,
                 {
                     "format": CHECKPOINT_FORMAT,
                     "identity": run_identity(cfg),

@@ -20,8 +20,9 @@ from madpo_process import run_madpo
 import madpo.envs
 from madpo import checkpoint
 from madpo.config import compose_config
+from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import MemorySink
-from madpo.train import CHECKPOINT, TrainingError, train_run
+from madpo.train import TrainingError, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=200"]
 
@@ -91,7 +92,7 @@ def test_resuming_a_run_from_a_hostile_checkpoint_runs_nothing_and_says_so_in_on
     run_dir.mkdir()
     marker = tmp_path / "ran"
     body = _hostile_body(marker)
-    (run_dir / CHECKPOINT).write_bytes(
+    (run_dir / CHECKPOINT_FILE).write_bytes(
         checkpoint.MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
     )
     done = run_madpo(["train", *TINY, "--run-dir", str(run_dir)], timeout=120)
@@ -107,7 +108,7 @@ def test_flipped_bytes_in_the_tensor_data_are_refused_and_the_file_is_kept(
 ) -> None:
     cfg = compose_config(["algo=happo", *TINY])
     train_run(cfg, tmp_path, MemorySink())
-    path = tmp_path / CHECKPOINT
+    path = tmp_path / CHECKPOINT_FILE
     data = bytearray(path.read_bytes())
     # the tensor storages sit in the archive's data/ records, well inside the file: change a few low bits
     for offset in range(len(data) // 2, len(data) // 2 + 64, 8):

@@ -19,8 +19,9 @@ from madpo.algos.hatrpo import TRUST_ACCEPTED
 from madpo.config import ConfigError, compose_config
 from madpo.divergence import gaussian_kl
 from madpo.nets import Critic, GaussianActor, StackedActors, mlp
+from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import TOPIC_ITERATION, MemorySink
-from madpo.train import CHECKPOINT, train_run
+from madpo.train import train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=200"]
 
@@ -163,7 +164,7 @@ def test_every_algorithm_trains_two_iterations_with_layer_norm(
     records = sink.records[TOPIC_ITERATION]
     assert [r[M.ITERATION] for r in records] == [0, 1]
     assert all(math.isfinite(r[M.LOSS_POLICY]) and math.isfinite(r[M.LOSS_VALUE]) for r in records)
-    state = checkpoint.load(tmp_path / CHECKPOINT)["algo"]
+    state = checkpoint.load(tmp_path / CHECKPOINT_FILE)["algo"]
     # the critic's input LayerNorm (net.0) has been trained away from its unit init
     critic_norm = state["critic"]["net.0.weight"]
     assert critic_norm.shape == (FakeVecEnv.state_dim,) and not torch.equal(

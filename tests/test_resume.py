@@ -17,8 +17,9 @@ from harness.runlog import read_run
 from madpo import checkpoint
 from madpo import metrics as M
 from madpo.config import compose_config
+from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MemorySink
-from madpo.train import CHECKPOINT, TrainingError, train_run
+from madpo.train import TrainingError, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=600"]
 REPO = Path(__file__).resolve().parents[1]
@@ -59,7 +60,7 @@ def test_resume_after_a_crash_equals_an_uninterrupted_run(algo: str, tmp_path: P
     sink = MemorySink()
     with pytest.raises(Crash):
         train_run(cfg, tmp_path / "broken", sink, on_progress=crash_after_iteration_4)
-    assert checkpoint.load(tmp_path / "broken" / CHECKPOINT)["next_iteration"] == 4
+    assert checkpoint.load(tmp_path / "broken" / CHECKPOINT_FILE)["next_iteration"] == 4
     summary = train_run(cfg, tmp_path / "broken", sink)
     assert summary["resumed_from"] == 4
     assert [r[M.ITERATION] for r in sink.records[TOPIC_ITERATION]] == list(range(6))
@@ -84,17 +85,17 @@ def test_a_finished_run_is_not_trained_again_and_a_longer_budget_extends_it(
 
 def test_resume_with_a_different_config_is_refused(tmp_path: Path, fake_env: None) -> None:
     train_run(compose_config(["algo=happo", *TINY]), tmp_path, MemorySink())
-    before = (tmp_path / CHECKPOINT).read_bytes()
+    before = (tmp_path / CHECKPOINT_FILE).read_bytes()
     with pytest.raises(TrainingError, match="different config"):
         train_run(compose_config(["algo=happo", "train.clip=0.1", *TINY]), tmp_path, MemorySink())
-    assert (tmp_path / CHECKPOINT).read_bytes() == before
+    assert (tmp_path / CHECKPOINT_FILE).read_bytes() == before
 
 
 def test_a_damaged_checkpoint_is_a_clear_error_and_is_kept(tmp_path: Path, fake_env: None) -> None:
-    (tmp_path / CHECKPOINT).write_bytes(b"not a checkpoint")
+    (tmp_path / CHECKPOINT_FILE).write_bytes(b"not a checkpoint")
     with pytest.raises(TrainingError, match=r"checkpoint\.pt: not a madpo checkpoint with a digest"):
         train_run(compose_config(["algo=happo", *TINY]), tmp_path, MemorySink())
-    assert (tmp_path / CHECKPOINT).read_bytes() == b"not a checkpoint"
+    assert (tmp_path / CHECKPOINT_FILE).read_bytes() == b"not a checkpoint"
 
 
 def _madpo_train(run_dir: Path, overrides: list[str]) -> subprocess.Popen:
@@ -110,7 +111,7 @@ def _madpo_train(run_dir: Path, overrides: list[str]) -> subprocess.Popen:
 
 def _next_iteration(run_dir: Path) -> int:
     try:
-        return checkpoint.load(run_dir / CHECKPOINT)["next_iteration"]
+        return checkpoint.load(run_dir / CHECKPOINT_FILE)["next_iteration"]
     except checkpoint.CheckpointError:
         return 0
 

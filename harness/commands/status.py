@@ -17,7 +17,7 @@ from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, 
 def find_sweep_dir(sweep: str, results_dir: Path) -> Path:
     """The directory of a sweep given by name (under results_dir) or by path; fails with the choices."""
     candidate = Path(sweep)
-    if candidate.is_dir() and (candidate / "grid.json").exists():
+    if candidate.is_dir() and (candidate / runstate.GRID_FILE).exists():
         return candidate
     by_name = results_dir / sweep
     if by_name.is_dir():

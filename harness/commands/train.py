@@ -8,6 +8,7 @@ from typing import Any
 
 import typer
 
+from harness import runstate
 from harness.console import console, fail, fail_unwritable
 
 
@@ -22,7 +23,7 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     from madpo.config import to_yaml
     from madpo.train import run_identity
 
-    path = run_dir / "config.yaml"
+    path = run_dir / runstate.CONFIG_FILE
     if path.exists():
         try:
             existing = OmegaConf.load(path)
@@ -69,7 +70,7 @@ def train(
         if tensorboard:
             os.environ[tb.ENV_SWITCH] = "1"
         sink = tb.with_tensorboard(
-            McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds),
+            McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds),
             run_dir,
             int(cfg.train.n_envs) * int(cfg.train.rollout_steps),
         )
