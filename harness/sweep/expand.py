@@ -1,5 +1,5 @@
-"""Grid expansion: a parsed sweep's overrides x scenarios x algorithms x seeds as cells, each with its
-config composed and validated by madpo.config.compose_config.
+"""Grid expansion: each grid of a parsed sweep as algorithms x scenarios x axes x seeds, one cell per
+combination, its config composed and validated by madpo.config.compose_config; cells come seed by seed.
 
 Override types are checked against the config tree before composing (a float key accepts an int or a
 YAML-1.1 "1e-4" string, so the same setting gives the same cell id); include/exclude patterns are
