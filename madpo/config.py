@@ -26,12 +26,11 @@ from madpo.checks import (
     ConfigError,
     require,
 )
-from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
+from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError, check_scenario
 from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
 
-OBS_MODES = ("global", "local")
 ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
 
 
@@ -231,7 +230,7 @@ def validate(cfg: DictConfig) -> None:
             require(
                 ok, key, sizes if sizes is not None else value, "must be a non-empty list of integers >= 1"
             )
-        elif _is_number(value):
+        elif is_number(value):
             raise ConfigError(
                 f"{key}={value!r}: no range is declared for this numeric key (madpo.config.BOUNDS)"
             )
@@ -253,7 +252,8 @@ def validate(cfg: DictConfig) -> None:
         require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
+    """An int or a float, not a bool (which Python counts as an int)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 

@@ -13,7 +13,8 @@ from test_happo import SPEC
 import madpo.envs
 from madpo import metrics as M
 from madpo.algos import make_algorithm, registered
-from madpo.algos.base import REGISTRY, Algorithm
+from madpo.algos.base import REGISTRY, ExtraTerm
+from madpo.algos.sequential import Sequential
 from madpo.buffer import compute_gae
 from madpo.config import compose_config
 from madpo.nets import non_finite_actions
@@ -98,14 +99,18 @@ def test_records_carry_the_contract_fields(tmp_path: Path, fake_env: None) -> No
 def test_nan_in_a_loss_names_iteration_and_agent_and_keeps_the_log(
     tmp_path: Path, fake_env: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    calls = {"n": 0}
+    builds = {"n": 0}
 
-    def poisoned(self: Algorithm, agent: int) -> torch.Tensor | None:
-        calls["n"] += 1
-        # 3 agents x 5 epochs per iteration: the first gradient step of agent 2 in iteration 2
-        return torch.tensor(float("nan")) if calls["n"] > 30 and agent == 2 else None
+    class NanTerm(ExtraTerm):
+        def __call__(self, batch_mean: torch.Tensor | None) -> torch.Tensor:
+            return torch.tensor(float("nan"))
 
-    monkeypatch.setattr(Algorithm, "incentive", poisoned)
+    def poisoned(self: Sequential, context: object, batch: object, agent: int, preceding: int | None):
+        builds["n"] += 1
+        # one term per agent per iteration: agent 2 of iteration 2 gets a nan term at its first step
+        return NanTerm(self.actors[agent]) if builds["n"] > 6 and agent == 2 else None
+
+    monkeypatch.setattr(Sequential, "extra_term", poisoned)
     monkeypatch.setattr("madpo.algos.base.Algorithm.agent_order", lambda self: [0, 1, 2])
     sink = MemorySink()
     expected = (

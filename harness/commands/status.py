@@ -10,7 +10,6 @@ from typing import Annotated
 import typer
 
 from harness import runstate
-from harness.cli import app
 from harness.console import console, fail
 from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, summary_line
 
@@ -18,7 +17,7 @@ from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, 
 def find_sweep_dir(sweep: str, results_dir: Path) -> Path:
     """The directory of a sweep given by name (under results_dir) or by path; fails with the choices."""
     candidate = Path(sweep)
-    if candidate.is_dir() and (candidate / "grid.json").exists():
+    if candidate.is_dir() and (candidate / runstate.GRID_FILE).exists():
         return candidate
     by_name = results_dir / sweep
     if by_name.is_dir():
@@ -43,7 +42,6 @@ def _reconcile_with_slurm(root: Path) -> None:
         console.print(f"madpo: warning: could not ask Slurm about the sweep's cells: {exc}", markup=False)
 
 
-@app.command("status")
 def status_command(
     sweep: Annotated[str, typer.Argument(help="Sweep name (as in results/<name>) or its directory")],
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),

@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from harness.cli import app
+from harness import runstate
 from harness.console import console, fail, fail_unwritable
 
 
@@ -23,7 +23,7 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     from madpo.config import to_yaml
     from madpo.train import run_identity
 
-    path = run_dir / "config.yaml"
+    path = run_dir / runstate.CONFIG_FILE
     if path.exists():
         try:
             existing = OmegaConf.load(path)
@@ -37,7 +37,6 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     os.replace(tmp, path)
 
 
-@app.command()
 def train(
     overrides: list[str] = typer.Argument(  # noqa: B008 -- typer's declaration style
         None, help="Hydra overrides, e.g. algo=madpo env=HalfCheetah-6x1 seed=1 budget=smoke algo.lam=0.2"
@@ -71,7 +70,7 @@ def train(
         if tensorboard:
             os.environ[tb.ENV_SWITCH] = "1"
         sink = tb.with_tensorboard(
-            McapSink(run_dir / "run.mcap", flush_seconds=cfg.log.flush_seconds),
+            McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds),
             run_dir,
             int(cfg.train.n_envs) * int(cfg.train.rollout_steps),
         )
