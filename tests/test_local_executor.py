@@ -101,7 +101,14 @@ def start_sweep(sweep: Path, results: Path, workers: int, env: dict[str, str]) -
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,  # its own process group, like a sweep started in another terminal
+        # and Ctrl-C acting as in a terminal's foreground job: a test run started in the background
+        # (`make test &`) ignores SIGINT, and its children would inherit that
+        preexec_fn=_default_sigint,
     )
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_two_sweep_processes_never_run_a_cell_twice(tmp_path: Path) -> None:
