@@ -484,3 +484,11 @@ def test_any_number_of_arms_gets_colours_and_algorithms_keep_theirs() -> None:
     others = [colours[label] for label in labels[2:]]
     assert not set(others) & set(ALGORITHM_COLORS.values())
     assert len(set(others[:14])) == 14  # distinct until the palette runs out, then reused
+
+
+def test_a_long_arm_label_is_cut_in_panel_notes_only() -> None:
+    from harness.report.sections.estimates import NOTE_LABEL_WIDTH, _short
+
+    long = "HAPPO train.actor_lr=0.0005, train.clip=0.1, train.hidden=[128, 128, 128]"
+    assert len(_short(long)) == NOTE_LABEL_WIDTH and _short(long).endswith("…")
+    assert _short("HAPPO") == "HAPPO"

@@ -12,6 +12,8 @@ from harness.report import figures, stats
 from harness.report.context import GRID_POINTS, ReportContext
 from harness.report.load import Curve, align, step_grid
 
+NOTE_LABEL_WIDTH = 32  # characters of a line label in a panel's note: a longer one squeezes the panels
+
 
 def by_label(curves: list[Curve], label: Callable[[Curve], str]) -> dict[str, dict[str, list[Curve]]]:
     """line label -> task -> its curves, in (task, seed, cell) order."""
@@ -95,10 +97,15 @@ def curve_panel(
         note = f"{total} runs per line, {last} at the last step"
     else:
         note = "\n".join(
-            f"{k}: {n} runs, {m} at the last step"
+            f"{_short(k)}: {n} runs, {m} at the last step"
             for k, (n, m) in sorted(counts.items(), key=lambda kv: figures.label_order(kv[0]))
         )
     return figures.CurvePanel(title, grid, estimates, note=note, failures=failures)
+
+
+def _short(label: str, width: int = NOTE_LABEL_WIDTH) -> str:
+    """A line label cut to fit a panel's note (the legend above the panels has it whole)."""
+    return label if len(label) <= width else label[: width - 1] + "…"
 
 
 def _last_point(ctx: ReportContext, curve: Curve, normalised: bool) -> tuple[float, float]:
