@@ -113,6 +113,7 @@ class PrecedingPolicy(NamedTuple):
 class PreviousPolicy(NamedTuple):
     """pibar_{k-1}^i: the agent's own samples of the previous iteration, as the cs estimator compares them."""
 
+    state: Tensor  # [n, state_dim] the previous iteration's states
     actions: Tensor  # [n, act_dim] (clamped to the agent's box with executed kernels)
     grams: divergence.StateGrams  # the intra Grams with this side's own kernel term
 
@@ -174,7 +175,8 @@ class MADPO(HAPPO):
         if self.kind == "cs" and self.previous is not None:
             # pibar_{k-1}^i's own term does not change while agent i is optimised
             actions = self.kernel_view(agent, self.previous.actions[agent])
-            previous = PreviousPolicy(actions, divergence.with_fixed_term(context.grams_intra, actions))
+            grams = divergence.with_fixed_term(context.grams_intra, actions)
+            previous = PreviousPolicy(self.previous.state, actions, grams)
         inter = None
         if preceding is not None:
             with torch.no_grad():
@@ -262,15 +264,15 @@ class MutualDivergence(ExtraTerm):
     ):
         super().__init__(algo.actors[agent])
         self.algo, self.context, self.agent = algo, context, agent
-        self.preceding, self.previous = preceding, previous
-        self.has_previous = algo.previous is not None  # an intra term exists (kl, entropy: no Grams kept)
+        # pibar_{k-1}^i as the cs estimator compares it; kl and entropy read the previous samples directly
+        self.preceding, self.previous_side, self.samples_before = preceding, previous, algo.previous
         self.subset_mean: Tensor | None = None  # the last call's rows of the batch forward, when used
 
     def __call__(self, batch_mean: Tensor | None) -> Tensor:
         algo, kind = self.algo, self.algo.kind
         if kind == "entropy":
             inter = self.actor.entropy() if self.preceding is not None else None
-            intra = self.actor.entropy() if self.has_previous else None
+            intra = self.actor.entropy() if self.samples_before is not None else None
         elif kind == "kl":
             inter, intra = self._kl()
         else:
@@ -288,7 +290,7 @@ class MutualDivergence(ExtraTerm):
 
     def _kl(self) -> tuple[Tensor | None, Tensor | None]:
         """Closed-form Gaussian KLs at the same states as the cs estimate."""
-        actor, agent, cur, prev = self.actor, self.agent, self.context.current, self.algo.previous
+        actor, agent, cur, prev = self.actor, self.agent, self.context.current, self.samples_before
         mean = actor(cur.obs[agent])
         inter = intra = None
         if self.preceding is not None:
@@ -318,13 +320,13 @@ class MutualDivergence(ExtraTerm):
         sides = []  # both terms in one estimator call: they share the current policy's own kernel term
         if self.preceding is not None:
             sides.append((cur.state, self.preceding.actions, self.preceding.grams))
-        if self.previous is not None:
-            sides.append((algo.previous.state, self.previous.actions, self.previous.grams))
+        if self.previous_side is not None:
+            sides.append(self.previous_side)
         if not sides:
             return None, None
         values = divergence.conditional_cs_divergences(cur.state, actions, sides, algo.sigma)
         inter = values[0] if self.preceding is not None else None
-        intra = values[-1] if self.previous is not None else None
+        intra = values[-1] if self.previous_side is not None else None
         return inter, intra
 
     def gradients(self, value: Tensor) -> tuple[Tensor | None, ...]:
