@@ -150,7 +150,10 @@ def run_cell(
         state = runstate.read_state(cell_dir)
         if state["status"] in ("done", "failed"):
             return state["status"]
-        cfg = OmegaConf.load(cell_dir / runstate.CONFIG_FILE)
+        from madpo.config import upgrade_config  # the learning stack loads in the worker, not at import
+
+        # upgrade_config: a cell written under an older layout of the config tree runs as it was.
+        cfg = upgrade_config(OmegaConf.load(cell_dir / runstate.CONFIG_FILE))
         OmegaConf.set_readonly(cfg, True)
         state = runstate.update_state(
             cell_dir,

@@ -6,6 +6,7 @@ tests, so every path gets the same defaults and the same one-line errors for bad
 
 from __future__ import annotations
 
+import copy
 import difflib
 import re
 from pathlib import Path
@@ -195,8 +196,6 @@ BOUNDS: dict[str, Bound] = {
     "env.max_episode_steps": COUNT,
     "env.paper_steps": COUNT,
     "env.agent_obsk": Bound(integer=True, low=0),
-    "env.lam": UNIT,
-    "env.sigma": POSITIVE,
 }
 SWITCHES = ("train.layer_norm", "train.obs_standardize", "train.value_norm")
 LAYER_SIZES = ("train.hidden", "env.hidden")  # lists of layer widths: non-empty, each a count
@@ -259,3 +258,26 @@ def is_number(value: Any) -> bool:
 
 def to_yaml(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml(cfg, sort_keys=True)
+
+
+def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
+    """A resolved config written under an older layout of the tree, in today's layout: the same run.
+
+    Each step is a key that moved between the tree's files, changing a config's text (and with it a
+    sweep cell's id and a checkpoint's identity) but no value the trainer reads. Reading old configs
+    through this lets a resumed sweep adopt its cells and a checkpoint match its run (harness/sweep/plan.py).
+    """
+    upgraded = copy.deepcopy(data)
+    env = upgraded.get("env")
+    if isinstance(env, dict):
+        # MADPO's lambda and sigma moved from env/<scenario>.yaml to paper_table/madpo/<scenario>.yaml; an
+        # older config also holds them as env.lam and env.sigma, which nothing reads (algo.lam and
+        # algo.sigma hold the resolved values).
+        env.pop("lam", None)
+        env.pop("sigma", None)
+    return upgraded
+
+
+def upgrade_config(cfg: DictConfig) -> DictConfig:
+    """`upgrade_resolved` of a loaded config.yaml; a config already in today's layout comes back equal."""
+    return OmegaConf.create(upgrade_resolved(OmegaConf.to_container(cfg, resolve=False)))

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from madpo import checkpoint
 from madpo.algos.base import make_actor
+from madpo.config import upgrade_config
 from madpo.evaluate import Evaluation, Evaluator, load_policies, saved_policies
 from madpo.run_files import CHECKPOINT_FILE, CONFIG_FILE
 from madpo.train import env_spec
@@ -49,7 +50,7 @@ def _load_config(run_dir: Path) -> DictConfig:
         raise PlaybackError(f"{path}: cannot be parsed ({type(exc).__name__})") from None
     if not isinstance(cfg, DictConfig) or "env" not in cfg or "train" not in cfg:
         raise PlaybackError(f"{path}: not a madpo run config (no env or train section)")
-    return cfg
+    return upgrade_config(cfg)
 
 
 def _actor_states(run_dir: Path, iteration: int | None) -> tuple[list[dict[str, Any]], int, Path]:

@@ -27,7 +27,7 @@ from madpo import metrics as M
 from madpo.algos import UnknownAlgorithm, make_algorithm
 from madpo.algos.base import Algorithm, Diverged, NonFiniteLoss
 from madpo.buffer import RolloutBuffer
-from madpo.config import to_yaml
+from madpo.config import to_yaml, upgrade_resolved
 from madpo.data import EnvSpec
 from madpo.evaluate import Evaluator, is_due, save_policies
 from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
@@ -145,6 +145,18 @@ def run_identity(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml({k: v for k, v in data.items() if k not in RESUMABLE_CHANGES}, sort_keys=True)
 
 
+def _same_run(identity: Any, cfg: DictConfig) -> bool:
+    """Whether a checkpoint's identity is `cfg`'s run, also when written under an older config layout."""
+    if identity == run_identity(cfg):
+        return True
+    if not isinstance(identity, str):
+        return False
+    older = OmegaConf.to_container(OmegaConf.create(identity), resolve=False)
+    if not isinstance(older, dict):
+        return False
+    return run_identity(OmegaConf.create(upgrade_resolved(older))) == run_identity(cfg)
+
+
 def _load_checkpoint(path: Path, cfg: DictConfig) -> dict[str, Any]:
     try:
         payload = checkpoint.load(path)
@@ -152,7 +164,7 @@ def _load_checkpoint(path: Path, cfg: DictConfig) -> dict[str, Any]:
         raise TrainingError(str(exc)) from None
     if payload.get("format") != CHECKPOINT_FORMAT:
         raise TrainingError(f"{path}: not a madpo checkpoint of format {CHECKPOINT_FORMAT}")
-    if payload.get("identity") != run_identity(cfg):
+    if not _same_run(payload.get("identity"), cfg):
         raise TrainingError(
             f"{path}: written by a run with a different config (only budget.* and log.* may change on "
             "resume); use another run directory"

@@ -146,8 +146,9 @@ def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> Non
     header = ["cell", *(["grid"] if grids else []), "algo", "env", "seed", *varying, "status"]
     counts: dict[str, int] = {}
     rows = []
+    older = sweeps.upgraded_cells(cells, root)  # adopted under today's ids when the sweep runs
     for cell in cells:
-        status = sweeps.cell_status_on_disk(root / cell.cell_id)
+        status = sweeps.cell_status_on_disk(older.get(cell.cell_id, root / cell.cell_id))
         counts[status] = counts.get(status, 0) + 1
         rows.append(
             [

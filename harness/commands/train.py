@@ -20,7 +20,7 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     """Write config.yaml, refusing to overwrite one that belongs to a different run."""
     from omegaconf import OmegaConf
 
-    from madpo.config import to_yaml
+    from madpo.config import to_yaml, upgrade_config
     from madpo.train import run_identity
 
     path = run_dir / runstate.CONFIG_FILE
@@ -29,7 +29,7 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
             existing = OmegaConf.load(path)
         except Exception:
             fail(f"{path}: cannot be parsed; move it away or use another --run-dir")
-        if run_identity(existing) != run_identity(cfg):
+        if run_identity(upgrade_config(existing)) != run_identity(cfg):
             fail(f"{run_dir} holds a run with a different config (see {path}); use another --run-dir")
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")

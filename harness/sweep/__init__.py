@@ -18,7 +18,15 @@ from harness.sweep.language import (
     SweepSpec,
     load_sweep,
 )
-from harness.sweep.plan import CellPlan, cell_status_on_disk, prepare, run_cells, sweep_dir
+from harness.sweep.plan import (
+    CellPlan,
+    adopt_upgraded_cells,
+    cell_status_on_disk,
+    prepare,
+    run_cells,
+    sweep_dir,
+    upgraded_cells,
+)
 
 __all__ = [
     "DEFAULT_MAX_CELLS",
@@ -31,6 +39,7 @@ __all__ = [
     "Pattern",
     "SweepError",
     "SweepSpec",
+    "adopt_upgraded_cells",
     "cell_status_on_disk",
     "expand",
     "hydra_value",
@@ -38,5 +47,6 @@ __all__ = [
     "prepare",
     "run_cells",
     "seed_is_independent",
+    "upgraded_cells",
     "sweep_dir",
 ]

@@ -1,20 +1,25 @@
 """The run plan: each cell's directory under results/<sweep>/, what it needs (run, resume or skip), and
 handing the cells that need running to an executor.
 
-Creating a cell writes its config.yaml and state.json; an existing cell keeps everything it has.
+Creating a cell writes its config.yaml and state.json; an existing cell keeps everything it has. A cell
+written under an older layout of the config tree is adopted under its new id (`adopt_upgraded_cells`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+from omegaconf import OmegaConf
 
 from harness import runstate
 from harness.executors import Executor
 from harness.runstate import GRID_FILE, SWEEP_FILE
 from harness.sweep.expand import Cell
 from harness.sweep.language import SweepError, SweepSpec
+from madpo.config import to_yaml, upgrade_config
 
 
 @dataclass(frozen=True)
@@ -38,6 +43,8 @@ def prepare(
     """
     root = sweep_dir(results_dir, spec.name)
     root.mkdir(parents=True, exist_ok=True)
+    adopt_upgraded_cells(cells, root)
+    held = upgraded_cells(cells, root)  # what is left under an older id: a process is running it there
     runstate.write_text_atomic(root / SWEEP_FILE, spec.text)
     runstate.write_json_atomic(
         root / GRID_FILE,
@@ -48,7 +55,59 @@ def prepare(
             "cells": [c.cell_id for c in cells],
         },
     )
-    return [_prepare_cell(cell, root / cell.cell_id, rerun_failed) for cell in cells]
+    return [
+        CellPlan(cell, held[cell.cell_id], "running", "skip")
+        if cell.cell_id in held
+        else _prepare_cell(cell, root / cell.cell_id, rerun_failed)
+        for cell in cells
+    ]
+
+
+def upgraded_cells(cells: list[Cell], root: Path) -> dict[str, Path]:
+    """{planned cell id: its directory written under an older layout of the config tree}; reads only.
+
+    A key that moves between the tree's files (madpo.config.upgrade_resolved) changes every resolved
+    config's text and so every cell id, though each run is the same computation. A directory counts when
+    its config.yaml, upgraded, is exactly a planned cell's config and no other directory holds that id.
+    """
+    planned = {cell.config_yaml: cell for cell in cells}
+    found: dict[str, Path] = {}
+    for cell_dir in runstate.cell_dirs(root):
+        try:
+            text = (cell_dir / runstate.CONFIG_FILE).read_text()
+            upgraded = to_yaml(upgrade_config(OmegaConf.create(text)))
+        except Exception:  # noqa: BLE001 -- an unreadable config is reported by whoever runs the cell
+            continue
+        cell = planned.get(upgraded)
+        if upgraded == text or cell is None:
+            continue  # today's layout already, or not a cell of this sweep
+        target = root / cell.cell_id
+        if target == cell_dir or not target.exists():
+            found[cell.cell_id] = cell_dir
+    return found
+
+
+def adopt_upgraded_cells(cells: list[Cell], root: Path) -> list[str]:
+    """Give today's ids to the cell directories written under an older config layout (`upgraded_cells`),
+    so a sweep resumed after a layout change goes on with its cells instead of starting them again.
+
+    A directory whose lock a process holds is left for another time. It is renamed first and its config
+    rewritten after, so a crash between the two leaves a directory that the next call finishes. Returns
+    the adopted ids.
+    """
+    by_id = {cell.cell_id: cell for cell in cells}
+    adopted: list[str] = []
+    for cell_id, cell_dir in upgraded_cells(cells, root).items():
+        target = root / cell_id
+        with runstate.holding_lock(cell_dir) as free:
+            if not free:
+                continue  # a process is running it (under the older code)
+            if target != cell_dir:
+                os.rename(cell_dir, target)
+            runstate.write_text_atomic(target / runstate.CONFIG_FILE, by_id[cell_id].config_yaml)
+            runstate.update_state(target, cell_id=cell_id)
+        adopted.append(cell_id)
+    return adopted
 
 
 def _prepare_cell(cell: Cell, cell_dir: Path, rerun_failed: bool) -> CellPlan:

@@ -1,6 +1,7 @@
 # Root config. Compose with madpo.config.compose_config(["algo=madpo", "env=Ant-4x2", ...]).
 # Paper Table 1 values live under `train`; per-scenario (Table 2/3/4) values and the rollout shape of
-# each suite come from env/<scenario>.yaml; what the paper leaves open comes from the preset (HARL's
+# each suite come from env/<scenario>.yaml, an algorithm's own per-scenario values (MADPO's lambda and
+# sigma) from paper_table/<algo>/<scenario>.yaml; what the paper leaves open comes from the preset (HARL's
 # defaults, or `plain`) and, per algorithm and scenario, from tuned/<preset>/<algo>/<scenario>.yaml
 # (HARL's tuned MA-MuJoCo values). Later entries override earlier ones; the command line overrides all.
 defaults:
@@ -8,6 +9,7 @@ defaults:
   - preset: harl
   - algo: happo
   - env: HalfCheetah-6x1
+  - optional paper_table: ${algo}/${env}
   - budget: smoke
   - optional tuned: ${preset}/${algo}/${env}
 

@@ -5,8 +5,9 @@ order: random
 # authors' code drops the entropy term when the divergence is on).
 entropy_coef: 0.0
 incentive: cs          # cs (conditional Cauchy-Schwarz, default) | kl | entropy | none  (paper Fig. 5)
-lam: ${env.lam}        # weight of the inter-agent term; 1 - lam weights the intra-agent term
-sigma: ${env.sigma}    # Gaussian kernel width; the terms are scaled by lam/sigma and (1-lam)/sigma
+# lam and sigma per scenario (Tables 2 and 4) come from paper_table/madpo/<scenario>.yaml.
+lam: ???               # weight of the inter-agent term; 1 - lam weights the intra-agent term
+sigma: ???             # Gaussian kernel width; the terms are scaled by lam/sigma and (1-lam)/sigma
 # Samples drawn from the 4000-sample batch, once per iteration, for every Gram-matrix estimate. The
 # estimator costs ~n^2 per gradient step: 128 keeps MADPO near HAPPO's wall time (make bench-train
 # prints the cost at 256 and 1000 too); the paper does not say how many it used.

@@ -11,5 +11,3 @@ hidden: [64, 64]
 actor_lr: 0.0005
 critic_lr: 0.0005
 clip: 0.2
-lam: 0.2
-sigma: 1000.0

@@ -11,5 +11,3 @@ hidden: [256, 256]
 actor_lr: 0.0005
 critic_lr: 0.0005
 clip: 0.1
-lam: 0.5
-sigma: 1000.0

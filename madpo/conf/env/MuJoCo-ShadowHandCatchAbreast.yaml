@@ -1,5 +1,5 @@
 # MuJoCo-ShadowHandCatchAbreast: MuJoCo port of Bi-DexHands ShadowHandCatchAbreast (madpo/envs/dexhands).
-# Paper Tables 3-4: [256,256,256], lr 5e-4, clip 0.2, lambda/sigma of ShadowHandCatchAbreast.
+# Paper Tables 3-4: [256,256,256], lr 5e-4, clip 0.2; lambda and sigma in paper_table/madpo/.
 # Table 3's rollout shape (128 threads x 75 steps) and the 2e7-step paper budget are set here too.
 name: MuJoCo-ShadowHandCatchAbreast
 suite: dexhands
@@ -13,5 +13,3 @@ hidden: [256, 256, 256]
 actor_lr: 0.0005
 critic_lr: 0.0005
 clip: 0.2
-lam: 0.2
-sigma: 1000.0

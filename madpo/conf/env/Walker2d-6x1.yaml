@@ -11,5 +11,3 @@ hidden: [256, 256]
 actor_lr: 0.001
 critic_lr: 0.001
 clip: 0.05
-lam: 0.1
-sigma: 2000.0

@@ -1,0 +1,4 @@
+# @package algo
+# MADPO on MuJoCo-ShadowHandCatchAbreast: the paper's Table 4 values.
+lam: 0.2
+sigma: 1000.0

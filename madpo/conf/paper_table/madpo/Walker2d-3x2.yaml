@@ -1,0 +1,4 @@
+# @package algo
+# MADPO on Walker2d-3x2: the paper's Table 2 values.
+lam: 0.1
+sigma: 2000.0
