@@ -6,7 +6,7 @@ EXECUTOR ?= local
 WORKERS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help install run test lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup reproduce-fig4 slurm-up slurm-down clean
+.PHONY: help install run test lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup profile-train reproduce-fig4 slurm-up slurm-down clean
 
 help:  ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-16s %s\n", $$1, $$2}'
@@ -27,7 +27,7 @@ run: install  ## Install, then run the main job on its default: the demo sweep (
 test: install  ## Lint, format check, and the whole test suite
 	$(VENV)/bin/ruff check madpo harness tests benchmarks
 	$(VENV)/bin/ruff format --check madpo harness tests benchmarks
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/python -m pytest -q -n auto --dist loadfile --durations=20
 
 lint: install  ## Fix lint and formatting in place
 	$(VENV)/bin/ruff check --fix madpo harness tests benchmarks
@@ -35,6 +35,9 @@ lint: install  ## Fix lint and formatting in place
 
 bench-train: install  ## Training-loop env steps/s per algorithm on four robots, one core, vs HAPPO (and HAPPO plain vs the HARL preset)
 	$(VENV)/bin/python benchmarks/bench_train.py
+
+profile-train: install  ## Where a training iteration's time goes (py-spy), by phase and function; ALGO=happo SCENARIO=HalfCheetah-6x1
+	$(VENV)/bin/python benchmarks/profile_train.py --algo $(or $(ALGO),happo) --env $(or $(SCENARIO),HalfCheetah-6x1)
 
 bench-sweep: install  ## Sweep harness overhead vs a direct train_run (goal < 2 %), 2 workers vs 1 (goal >= 1.8x) (results/bench/sweep.json)
 	$(VENV)/bin/python benchmarks/bench_sweep.py

@@ -10,7 +10,11 @@ thread. Iterations of the algorithms are interleaved (round robin) so that load 
 a shared machine hits them alike; the first iteration of each is a warm-up and is not counted. Wall and
 CPU time per iteration are compared with HAPPO's; so is "pooled" time, the median rollout time over all
 algorithms (the same code runs for each) plus the algorithm's own update time, the least noisy of the
-three on a busy machine and the one the goal (MADPO <= 1.10x HAPPO) is checked on. Results go to
+three on a busy machine and the one the goal (MADPO <= 1.10x HAPPO) is checked on. Raw physics is
+measured in the same process: after each of HAPPO's iterations, bare `mj_step` on copies of the model replays
+that iteration's controls from the states it started at (resetting a copy where the rollout's episode
+ended), and "HAPPO trainer / raw physics" is the trainer's env steps per CPU second over raw physics'
+(goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2). Results go to
 results/bench/train.json.
 """
 
@@ -23,6 +27,9 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
+from bench_env import RawReplay
+
 from madpo import metrics as M
 from madpo.algos import registered
 from madpo.config import compose_config
@@ -31,6 +38,7 @@ from madpo.train import build, run_iteration, versions
 
 SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
 GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000, "harl_preset_cost": 1.10}
+TRAINER_OVER_RAW = {"HalfCheetah-6x1": 0.5, "Ant-4x2": 0.8, "Humanoid-17x1": 0.5}  # issue 12's goals
 PLAIN = "happo/plain"  # HAPPO with preset=plain: the trainer before the HARL defaults
 
 
@@ -52,17 +60,25 @@ def bench_scenario(
         collector.set_current(*venv.reset())
         runs[name] = (cfg, venv, algo, collector, {"wall": [], "cpu": [], "rollout": [], "update": []})
     evaluation = {}
+    raw_cpu: list[float] = []
     try:
         for iteration in range(iterations + 1):
-            for cfg, _, algo, collector, times in runs.values():
+            for name, (cfg, venv, algo, collector, times) in runs.items():
+                replay = RawReplay(venv) if name == "happo" else None  # the states the iteration starts at
                 wall0, cpu0 = time.perf_counter(), time.process_time()
                 diagnostics, _ = run_iteration(cfg, algo, collector, iteration)
+                wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+                if replay is not None:
+                    ctrls, resets = rollout_controls(venv, collector.buffer)
+                    raw = replay.run(ctrls, resets)
                 if iteration == 0:
                     continue  # warm-up
-                times["wall"].append(time.perf_counter() - wall0)
-                times["cpu"].append(time.process_time() - cpu0)
+                times["wall"].append(wall)
+                times["cpu"].append(cpu)
                 times["rollout"].append(diagnostics[M.ROLLOUT_TIME])
                 times["update"].append(diagnostics[M.UPDATE_TIME])
+                if replay is not None:
+                    raw_cpu.append(raw)
         evaluation = time_evaluation(*runs["happo"][:3])
     finally:
         for _, venv, _, _, _ in runs.values():
@@ -91,6 +107,9 @@ def bench_scenario(
         row["pooled_vs_happo"] = (pooled_rollout + row["update_wall_s"]) / (
             pooled_rollout + out["happo"]["update_wall_s"]
         )
+    # the same env steps, so the ratio of rates is the ratio of CPU times
+    out["happo"]["raw_physics_cpu_s"] = statistics.median(raw_cpu)
+    out["happo"]["trainer_over_raw"] = statistics.median(raw_cpu) / out["happo"]["iteration_cpu_s"]
     if evaluation:
         # evaluation on vs off: an evaluation's time spread over the iterations between two of them
         per_iteration = evaluation["seconds"] / evaluation["interval"]
@@ -99,6 +118,19 @@ def bench_scenario(
             "iteration_wall_s"
         ]
     return out
+
+
+def rollout_controls(venv, buffer) -> tuple[np.ndarray, list[list[tuple[int, np.ndarray, np.ndarray]]]]:
+    """The controls [steps, n_envs, nu] the last rollout gave the physics, and where its episodes ended (a
+    replay resets those copies to the model's initial state: the reset noise does not change the cost)."""
+    ctrls, resets = [], []
+    model = venv.model
+    for t in range(buffer.steps):
+        actions = [buffer.actions[a, t, :, :dim].numpy() for a, dim in enumerate(venv.act_dims)]
+        ctrls.append(venv.to_ctrl(actions))
+        ended = np.flatnonzero(buffer.terminated_np[t] | buffer.truncated_np[t])
+        resets.append([(int(i), model.qpos0.copy(), np.zeros(model.nv)) for i in ended])
+    return np.stack(ctrls), resets
 
 
 def time_evaluation(cfg, venv, algo) -> dict[str, float]:
@@ -163,6 +195,11 @@ def main() -> None:
                 f"{row['pooled_vs_happo']:>12.2f}x"
             )
         happo = results[scenario]["happo"]
+        print(
+            f"{scenario} HAPPO trainer / raw physics: {happo['trainer_over_raw']:.2f} "
+            f"(raw mj_step {happo['raw_physics_cpu_s']:.3f} cpu s of HAPPO's {happo['iteration_cpu_s']:.3f} "
+            "per iteration, the same controls)"
+        )
         if "eval_cost" in happo:
             print(
                 f"  evaluation (20 episodes on 10 copies, every 25 iterations): {happo['eval_s']:.1f} s "
@@ -183,6 +220,14 @@ def main() -> None:
             "goal": f">= {GOALS['happo_halfcheetah_steps_per_s']}",
             "met": hc >= GOALS["happo_halfcheetah_steps_per_s"],
         }
+    for scenario, goal in TRAINER_OVER_RAW.items():
+        if scenario in results:
+            ratio = results[scenario]["happo"]["trainer_over_raw"]
+            checks[f"happo_trainer_over_raw_{scenario}"] = {
+                "value": ratio,
+                "goal": f">= {goal}",
+                "met": ratio >= goal,
+            }
     # HAPPO (HARL preset) over HAPPO (plain), whole iterations (the preset costs in the rollout too)
     cost = {s: 1.0 / results[s][PLAIN]["wall_vs_happo"] for s in scenarios}
     for scenario, ratio in cost.items():
