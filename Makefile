@@ -15,7 +15,8 @@ $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	# The CPU build of torch first: an unpinned torch would pull a CUDA build of several GB.
 	$(VENV)/bin/pip install --quiet torch==2.13.0
-	$(VENV)/bin/pip install --quiet -e '.[dev]'
+	# compat: a path entry instead of setuptools' import finder, which costs every Python start ~30 ms
+	$(VENV)/bin/pip install --quiet -e '.[dev]' --config-settings editable_mode=compat
 	touch $@
 
 install: $(VENV)/.installed  ## Create .venv and install madpo with its pinned dependencies

@@ -44,6 +44,7 @@ GOAL = {"HalfCheetah-6x1": 0.75, "Ant-4x2": 0.75}  # issue 2: global mode >= 0.7
 # The Bi-DexHands MuJoCo ports (issue 6): vector-env steps per round. No parallel_env exists for them, so
 # only raw physics (same ctrl, forearm forces and resets) is measured beside the vector env.
 DEXHANDS = {name: 6 for name in MUJOCO_DEXHANDS_SCENARIOS}
+DEXHANDS_GOAL = 0.7  # issue 13: each port in the mode it trains in (local), >= 0.7 of raw physics
 
 
 class RawReplay:
@@ -256,9 +257,12 @@ def main() -> None:
         r = bench_dexhands(name, vec_steps, args.rounds, rng)
         results[name] = r
         s, a = r["steps_per_s"], r["ratio_vs_raw"]
+        r["goal_local_vs_raw"] = DEXHANDS_GOAL
+        r["meets_goal"] = bool(a["local"] >= DEXHANDS_GOAL)
         print(
             f"{name:<{width}} {s['raw']:>8.0f} {'-':>9} {s['global']:>8.0f} {s['local']:>8.0f}"
             f"  {a['global']:>8.2f} {a['local']:>8.2f} {'-':>9} {'-':>8}"
+            f"  (goal local >= {DEXHANDS_GOAL}: {'met' if r['meets_goal'] else 'NOT met'})"
         )
         if not r["raw_replay_identical"]:
             print(f"  warning: {name}: the raw replay diverged from the vector env's trajectories")

@@ -26,6 +26,8 @@ app = typer.Typer(
     help="MADPO and its baselines on Multi-Agent MuJoCo: train runs, sweep grids, build reports.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    # Plain help: Typer's rich panels import rich's markdown and table stack (~0.1 s at every --help).
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 

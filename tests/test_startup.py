@@ -11,13 +11,16 @@ from pathlib import Path
 
 import pytest
 
+import madpo
+
 HEAVY = ("torch", "mujoco", "hydra", "omegaconf", "pandas", "matplotlib", "rliable", "gymnasium", "scipy")
 
-# Runs the command line in a fresh interpreter, then prints which heavy modules it had imported.
+# Runs the command line as the `madpo` script does (harness.entry) in a fresh interpreter, then prints which
+# heavy modules it had imported.
 PROBE = """
 import json, sys
 args, heavy = json.loads(sys.argv[1]), set(json.loads(sys.argv[2]))
-from harness.cli import main
+from harness.entry import main
 sys.argv = ["madpo", *args]
 try:
     main()
@@ -67,3 +70,20 @@ def test_the_probe_sees_heavy_imports_where_there_are_some(results: Path) -> Non
     # `madpo train` with a bad override composes a config (Hydra) before refusing it
     imported, output = heavy_imports(["train", "algo=nope"], results)
     assert "hydra" in imported, output
+
+
+def test_version_answers_before_the_command_line_loads(results: Path) -> None:
+    imported, output = heavy_imports(["--version"], results)
+    assert output.splitlines()[0] == f"madpo {madpo.__version__}"
+    code = "import sys; sys.argv = ['madpo', '--version']; from harness.entry import main; main(); " + (
+        "print(sorted(m for m in ('typer', 'rich', 'harness.cli') if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.stdout.splitlines() == [f"madpo {madpo.__version__}", "[]"], proc.stderr
+    # any other arguments go to the command line, which answers --version the same way among them
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; sys.argv = ['madpo', '--version', 'ls']; "
+         "from harness.entry import main; main()"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.stdout.strip() == f"madpo {madpo.__version__}", proc.stderr

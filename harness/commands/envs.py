@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import typer
-from rich.table import Table
 
 from harness.console import console, fail, fitted_table
-from madpo.envs.info import ScenarioInfo, scenario_table
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from madpo.envs.info import ScenarioInfo
 
 
 def _dims(dims: tuple[int, ...] | None) -> str:
@@ -54,6 +59,8 @@ def envs(
     """List every scenario: agents, action and observation dims per mode, state dim, runnable here."""
     if agent_obsk < 0:
         fail(f"--agent-obsk must be >= 0, got {agent_obsk}")
+    from madpo.envs.info import scenario_table
+
     infos = scenario_table(agent_obsk)
     console.print(scenarios_table(infos, agent_obsk, console.width), soft_wrap=True)  # run over, never cut
     console.print(scenarios_caption(agent_obsk), markup=False, highlight=False)  # wrapped to the terminal

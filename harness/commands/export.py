@@ -9,7 +9,9 @@ import typer
 
 from harness.console import console, fail
 
-export_app = typer.Typer(help="Convert run logs for other tools.", no_args_is_help=True)
+export_app = typer.Typer(
+    help="Convert run logs for other tools.", no_args_is_help=True, rich_markup_mode=None
+)
 
 
 @export_app.command("tensorboard")
