@@ -606,3 +606,18 @@ def test_every_algorithm_trains_on_a_port(algo: str, tmp_path: Path) -> None:
     episodes = sink.records[TOPIC_EPISODE]
     assert [e["length"] for e in episodes] == [75, 75]
     assert all(0.0 < e["return"] < 75.0 for e in episodes)
+
+
+@pytest.mark.parametrize(
+    ("shape_a", "shape_b"), [((3,), (3,)), ((20, 3), (20, 3)), ((20, 5, 3), (3,)), ((7, 1, 3), (1, 4, 3))]
+)
+def test_cross3_is_np_cross_bit_for_bit(shape_a: tuple[int, ...], shape_b: tuple[int, ...]) -> None:
+    rng = np.random.default_rng(sum(shape_a) + 10 * sum(shape_b))
+    for scale in (1e-8, 1.0, 1e6):
+        a, b = rng.normal(size=shape_a) * scale, rng.normal(size=shape_b)
+        assert np.array_equal(formulas.cross3(a, b), np.cross(a, b))
+    q = rng.normal(size=(20, 4))
+    v = rng.normal(size=(20, 3))
+    vec, w = q[:, :3], q[:, 3:]
+    t = 2.0 * np.cross(vec, v)
+    assert np.array_equal(formulas.quat_apply(q, v), v + w * t + np.cross(vec, t))

@@ -92,11 +92,20 @@ def hand_reward(
     return np.exp(-0.2 * (goal_dist * dist_reward_scale + rot_dist)), goal_dist
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of (..., 3) vectors, broadcasting: the same products and differences in the same order, so
+    bit-identical (tests/test_dexhands.py), without np.cross's axis handling, which cost a fifth of a
+    door task's step (about 25 small calls a step)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def quat_apply(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate (..., 3) vectors by (..., 4) xyzw quaternions (Isaac Gym's quat_apply)."""
     vec, w = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(vec, v)
-    return v + w * t + np.cross(vec, t)
+    t = 2.0 * cross3(vec, v)
+    return v + w * t + cross3(vec, t)
 
 
 def offset_point(pos: np.ndarray, rot: np.ndarray, offset: np.ndarray) -> np.ndarray:

@@ -126,6 +126,7 @@ class DexHandsVecEnv:
         self._actions = np.zeros((n, 2, n_actions), dtype=np.float64)
         self._init_task_state()
         self._batch = {key: np.zeros((n, *shape)) for key, shape in self._batch_shapes().items()}
+        self._points: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per gathered state (_hand_points)
         self._state_size = mujoco.mj_stateSize(self.model, PHYSICS_STATE)
         self.seed(seed)
         self._needs_reset = True
@@ -324,6 +325,7 @@ class DexHandsVecEnv:
     # ----------------------------------------------------------------------------------- observations
     def _gather(self, indices: Any) -> None:
         b = self._batch
+        self._points = {}  # the hand points of the state gathered last (see _hand_points)
         for i in indices:
             d = self.datas[i]
             b["qpos"][i] = d.qpos
@@ -347,7 +349,11 @@ class DexHandsVecEnv:
         return np.concatenate([*self._body_pose(body), lin[:, 0], VEL_OBS_SCALE * ang[:, 0]], axis=-1)
 
     def _hand_points(self, h: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hand h's centre point [n, 3] and five fingertip points [n, 5, 3], as the original reads them."""
+        """Hand h's centre point [n, 3] and five fingertip points [n, 5, 3], as the original reads them.
+
+        Kept until the next gather: the reward and the observation of one step both read them."""
+        if h in self._points:
+            return self._points[h]
         b = self._batch
         palm = self._palm_bodies[h]
         centre = formulas.offset_point(
@@ -357,6 +363,7 @@ class DexHandsVecEnv:
         tip_points = formulas.offset_point(
             b["xpos"][:, tips], formulas.wxyz_to_xyzw(b["xquat"][:, tips]), FINGERTIP_OFFSET
         )
+        self._points[h] = centre, tip_points
         return centre, tip_points
 
     def _com_velocity(self, bodies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -364,7 +371,7 @@ class DexHandsVecEnv:
         b = self._batch
         cvel = b["cvel"][:, bodies]
         offset = b["xipos"][:, bodies] - b["subtree_com"][:, self._body_root[bodies]]
-        return cvel[..., 3:6] + np.cross(cvel[..., 0:3], offset), cvel[..., 0:3]
+        return cvel[..., 3:6] + formulas.cross3(cvel[..., 0:3], offset), cvel[..., 0:3]
 
     def _hand_block(self, h: int) -> np.ndarray:
         b, n = self._batch, self.n_envs
