@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from harness.cli import app
 from harness.report import figures, stats
 from harness.report.build import ReportError, ReportOptions, build_report
+from harness.report.labels import label_of
 
 ALGOS = ("madpo", "happo", "mappo")
 TASKS = ("Ant-2x4", "HalfCheetah-6x1", "Walker2d-2x3", "Humanoid-17x1")
@@ -352,6 +353,11 @@ def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the
     )
     result = build_report(options)
     assert result.contents["fig2_task_curves"]["legend"] == ["HAPPO", "HARL HAPPO"]
+    # a reference is labelled as given (algorithms as the paper writes them)
+    assert (label_of("DexterousHands HAPPO"), label_of("madpo_released")) == (
+        "DexterousHands HAPPO",
+        "MADPO_RELEASED",
+    )
     finals = pd.read_csv(result.directory / "table_final_returns.csv")
     # the reference's final score is its last evaluation (NaN rows skipped): 100 * seed + 10, for 3 seeds
     assert finals["HARL HAPPO_n"].item() == 3

@@ -10,7 +10,9 @@ OVERRIDE_NAMES = {"algo.sigma": "σ", "algo.lam": "λ"}
 
 
 def label_of(algorithm: str) -> str:
-    return algorithm.upper()
+    """An algorithm's name as the paper writes it (HAPPO); a reference curve's label as its user gave it
+    when it has capitals ("DexterousHands HAPPO")."""
+    return algorithm.upper() if algorithm == algorithm.lower() else algorithm
 
 
 def arm_label(run: RunRecord) -> str:
