@@ -71,10 +71,13 @@ def upgraded_cells(cells: list[Cell], root: Path) -> dict[str, Path]:
     its config.yaml, upgraded, is exactly a planned cell's config and no other directory holds that id.
     """
     planned = {cell.config_yaml: cell for cell in cells}
+    current = {cell.cell_id: cell.config_yaml for cell in cells}
     found: dict[str, Path] = {}
     for cell_dir in runstate.cell_dirs(root):
         try:
             text = (cell_dir / runstate.CONFIG_FILE).read_text()
+            if current.get(cell_dir.name) == text:
+                continue  # a cell of today's layout under its own id: nothing to parse
             upgraded = to_yaml(upgrade_config(OmegaConf.create(text)))
         except Exception:  # noqa: BLE001 -- an unreadable config is reported by whoever runs the cell
             continue
