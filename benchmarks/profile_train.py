@@ -68,8 +68,12 @@ def phase_of(frames: list[tuple[str, str]]) -> tuple[str, str]:
     return "other", ""
 
 
+REPO = str(Path(__file__).resolve().parents[1]) + "/"
+
+
 def _short(where: str) -> str:
-    return where.split("site-packages/")[-1].split("/work/")[-1]
+    """A frame's file relative to the repository or to site-packages."""
+    return where.split("site-packages/")[-1].removeprefix(REPO)
 
 
 def summarise(collapsed: Path, top: int) -> str:

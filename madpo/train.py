@@ -147,14 +147,14 @@ def run_identity(cfg: DictConfig) -> str:
 
 def _same_run(identity: Any, cfg: DictConfig) -> bool:
     """Whether a checkpoint's identity is `cfg`'s run, also when written under an older config layout."""
-    if identity == run_identity(cfg):
+    current = run_identity(cfg)
+    if identity == current:
         return True
-    if not isinstance(identity, str):
+    try:
+        older = OmegaConf.to_container(OmegaConf.create(identity), resolve=False)
+    except Exception:  # noqa: BLE001 -- not a config's YAML: not this run (the caller says so in one line)
         return False
-    older = OmegaConf.to_container(OmegaConf.create(identity), resolve=False)
-    if not isinstance(older, dict):
-        return False
-    return run_identity(OmegaConf.create(upgrade_resolved(older))) == run_identity(cfg)
+    return isinstance(older, dict) and run_identity(OmegaConf.create(upgrade_resolved(older))) == current
 
 
 def _load_checkpoint(path: Path, cfg: DictConfig) -> dict[str, Any]:

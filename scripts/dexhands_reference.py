@@ -41,7 +41,11 @@ def convert(source: Path, scenario: str, max_steps: float) -> list[list[str]]:
             break
         for column, seed in seeds.items():
             value = row[column] if column < len(row) else ""
-            if value and math.isfinite(float(value)):
+            try:
+                finite = bool(value) and math.isfinite(float(value))
+            except ValueError:
+                sys.exit(f"{source}:{line}: {header[column]} = {value!r} is not a number")
+            if finite:
                 out.append([scenario, str(seed), str(int(steps)), value, "NaN"])
     return out
 

@@ -17,7 +17,9 @@ import madpo.envs
 from harness import runstate
 from harness import sweep as sweeps
 from harness.cli import app
+from madpo import checkpoint
 from madpo.config import CONF_DIR, algorithms, compose_config, to_yaml, upgrade_config
+from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import MemorySink
 from madpo.train import TrainingError, train_run
 
@@ -142,3 +144,19 @@ def _write(tmp_path: Path, body: str) -> Path:
     path = tmp_path / "layout.yaml"
     path.write_text(body)
     return path
+
+
+@pytest.mark.parametrize("identity", ["key: [unclosed", "- a list", 7])
+def test_a_checkpoint_whose_identity_is_not_a_config_is_refused_in_one_line(
+    identity: object, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(madpo.envs, "make_vec_env", make_fake_vec_env, raising=False)
+    today = compose_config(["algo=madpo", *TINY])
+    train_run(today, tmp_path, MemorySink())
+    payload = checkpoint.load(tmp_path / CHECKPOINT_FILE)
+    checkpoint.save(tmp_path / CHECKPOINT_FILE, {**payload, "identity": identity})
+    before = (tmp_path / CHECKPOINT_FILE).read_bytes()
+    with pytest.raises(TrainingError, match="different config") as raised:
+        train_run(today, tmp_path, MemorySink())
+    assert "\n" not in str(raised.value)
+    assert (tmp_path / CHECKPOINT_FILE).read_bytes() == before

@@ -43,8 +43,7 @@ def prepare(
     """
     root = sweep_dir(results_dir, spec.name)
     root.mkdir(parents=True, exist_ok=True)
-    adopt_upgraded_cells(cells, root)
-    held = upgraded_cells(cells, root)  # what is left under an older id: a process is running it there
+    held = adopt_upgraded_cells(cells, root)  # left under an older id: a process is running it there
     runstate.write_text_atomic(root / SWEEP_FILE, spec.text)
     runstate.write_json_atomic(
         root / GRID_FILE,
@@ -90,27 +89,27 @@ def upgraded_cells(cells: list[Cell], root: Path) -> dict[str, Path]:
     return found
 
 
-def adopt_upgraded_cells(cells: list[Cell], root: Path) -> list[str]:
+def adopt_upgraded_cells(cells: list[Cell], root: Path) -> dict[str, Path]:
     """Give today's ids to the cell directories written under an older config layout (`upgraded_cells`),
     so a sweep resumed after a layout change goes on with its cells instead of starting them again.
 
     A directory whose lock a process holds is left for another time. It is renamed first and its config
     rewritten after, so a crash between the two leaves a directory that the next call finishes. Returns
-    the adopted ids.
+    {planned id: older directory} of those left to the processes holding them.
     """
     by_id = {cell.cell_id: cell for cell in cells}
-    adopted: list[str] = []
+    held: dict[str, Path] = {}
     for cell_id, cell_dir in upgraded_cells(cells, root).items():
         target = root / cell_id
         with runstate.holding_lock(cell_dir) as free:
             if not free:
-                continue  # a process is running it (under the older code)
+                held[cell_id] = cell_dir  # a process is running it (under the older code)
+                continue
             if target != cell_dir:
                 os.rename(cell_dir, target)
             runstate.write_text_atomic(target / runstate.CONFIG_FILE, by_id[cell_id].config_yaml)
             runstate.update_state(target, cell_id=cell_id)
-        adopted.append(cell_id)
-    return adopted
+    return held
 
 
 def _prepare_cell(cell: Cell, cell_dir: Path, rerun_failed: bool) -> CellPlan:
