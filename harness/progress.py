@@ -11,14 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rich.console import Console, Group, RenderableType
-from rich.text import Text
-
 if TYPE_CHECKING:
+    from rich.console import Console
     from rich.live import Live
 
 from harness import runstate
-from harness.console import fitted_table
+from harness.console import Styled, fitted_table, styled
 from harness.runstate import SWEEP_FILE, read_grid
 
 # The order statuses are listed in; "interrupted" is a "running" cell that no process holds.
@@ -167,12 +165,14 @@ def summary_line(snapshot: SweepSnapshot) -> str:
     )
 
 
-def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> RenderableType:
+def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> list[str]:
     """The summary line, a table of running (or, with show_all, every) cell, and failed cells' errors.
 
-    The table fits `width` by leaving out tries, steps/s and % in that order; cell ids are never cut.
+    Lines with ANSI styles (click drops them off a terminal). The table fits `width` by leaving out tries,
+    steps/s and % in that order; cell ids are never cut. Lines are never folded either, so they can be
+    read by grep and copied whole.
     """
-    parts: list[RenderableType] = [_line(summary_line(snapshot), "bold")]
+    parts = [styled(summary_line(snapshot), "bold")]
     shown = [
         row
         for row in snapshot.rows
@@ -186,7 +186,7 @@ def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> 
             rows.append(
                 [
                     row.cell_id,
-                    Text(row.status, style=STATUS_STYLE[row.status]),
+                    Styled(row.status, STATUS_STYLE[row.status]),
                     f"{compact_count(row.env_steps)}/{compact_count(row.total_steps)}",
                     f"{100 * fraction:.0f}%",
                     f"{rate:,.0f}" if rate is not None else "-",
@@ -194,18 +194,23 @@ def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> 
                 ]
             )
         header = ["cell", "status", "steps", "%", "steps/s", "tries"]
-        parts.append(fitted_table(header, rows, width, optional=["tries", "steps/s", "%"], right=header[2:]))
+        parts += fitted_table(header, rows, width, optional=["tries", "steps/s", "%"], right=header[2:])
     for row in snapshot.rows:
         if row.error:
-            parts.append(_line(f"failed {row.cell_id}: {row.error}", "red"))
+            parts.append(styled(f"failed {row.cell_id}: {row.error}", "red"))
     for line in snapshot.damaged:
-        parts.append(_line(f"damaged: {line}", "red"))
-    return Group(*parts)
+        parts.append(styled(f"damaged: {line}", "red"))
+    return parts
 
 
-def _line(text: str, style: str) -> Text:
-    # Whole lines, never folded, so they can be read by grep and copied whole.
-    return Text(text, style=style, no_wrap=True, overflow="ignore")
+def live_renderable(lines: list[str]) -> Any:
+    """`render`'s lines as one rich Text for a Live view, never folded (as when printed)."""
+    from rich.text import Text
+
+    text = Text.from_ansi("\n".join(lines))
+    text.no_wrap = True
+    text.overflow = "ignore"
+    return text
 
 
 class LiveView:
@@ -242,7 +247,7 @@ class LiveView:
         self._last = now
         snapshot = read_snapshot(self.sweep_dir)
         if self._live is not None:
-            self._live.update(render(snapshot, width=self.console.width))
+            self._live.update(live_renderable(render(snapshot, width=self.console.width)))
             return
         # Not a terminal (CI logs, pipes): print what changed, and the summary every 30 s.
         changed = False

@@ -23,7 +23,6 @@ import contextlib
 import errno
 import fcntl
 import functools
-import hashlib
 import json
 import os
 import subprocess
@@ -86,6 +85,8 @@ def git_commit() -> str | None:
 
 def cell_id(algo: str, env: str, seed: int, config_yaml: str) -> str:
     """`<algo>_<env>_s<seed>_<hash>`: readable, and the hash pins the whole resolved config."""
+    import hashlib  # loads OpenSSL: here, not in every `madpo status` and `ls`
+
     digest = hashlib.sha256(f"madpo {code_version()}\n{config_yaml}".encode()).hexdigest()
     return f"{algo}_{env}_s{seed}_{digest[:ID_HASH_CHARS]}"
 

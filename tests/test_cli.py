@@ -34,3 +34,11 @@ def test_every_command_module_is_registered_on_the_app() -> None:
     registered = {command.callback.__module__ for command in commands}
     modules = {f"harness.commands.{m.name}" for m in pkgutil.iter_modules(harness.commands.__path__)}
     assert registered == modules
+
+
+def test_sweep_help_names_every_executor() -> None:
+    from harness.executors import EXECUTORS  # the help text names them without importing the executors
+
+    result = CliRunner().invoke(app, ["sweep", "--help"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    assert all(name in result.output for name in EXECUTORS), result.output

@@ -66,6 +66,21 @@ def test_quick_commands_import_no_heavy_module(args: list[str], results: Path) -
     assert "Traceback" not in output, output
 
 
+@pytest.mark.parametrize(
+    "args", [["--help"], ["status", "demo"], ["status", "nope"], ["ls"], ["envs"]], ids=lambda a: " ".join(a)
+)
+def test_quick_commands_print_without_rich(args: list[str], results: Path) -> None:
+    # rich's console and table stack is ~0.1 s of the 0.3 s goal; these print through click (Typer's own)
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(args), json.dumps(["rich"])],
+        capture_output=True,
+        text=True,
+        cwd=results,
+        timeout=120,
+    )
+    assert proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout + proc.stderr
+
+
 def test_the_probe_sees_heavy_imports_where_there_are_some(results: Path) -> None:
     # `madpo train` with a bad override composes a config (Hydra) before refusing it
     imported, output = heavy_imports(["train", "algo=nope"], results)

@@ -1,4 +1,8 @@
-"""Tables at 80 columns: whole columns are left out before any value is cut (ids get copied into paths)."""
+"""Tables at 80 columns: whole columns are left out before any value is cut (ids get copied into paths).
+
+The tables are laid out by harness.console (rich's stack is too slow to import for the quick commands'
+start-up goal); the last tests check that layout against rich's own Table on random tables.
+"""
 
 from __future__ import annotations
 
@@ -6,21 +10,24 @@ import io
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rich.cells import cell_len
 from rich.console import Console
+from rich.table import Table
 from typer.testing import CliRunner
 
 from harness.cli import app
-from harness.console import fitted_table
-from harness.progress import CellRow, SweepSnapshot, compact_count, render
+from harness.console import Styled, cell_width, fitted_table, unstyle
+from harness.progress import CellRow, SweepSnapshot, compact_count, live_renderable, render
 
 LONG_ID = "madpo_released_MuJoCo-ShadowHandCatchUnderarm_s12_0123456789ab"  # 61 characters
 MADPO_ID = "madpo_released_HalfCheetah-6x1_s1_d41f4e186b4f"  # 47 characters
 
 
-def printed(renderable: object, width: int) -> list[str]:
-    out = io.StringIO()
-    Console(file=out, width=width, color_system=None).print(renderable)
-    return out.getvalue().splitlines()
+def printed(lines: list[str], width: int) -> list[str]:
+    """The lines as a pipe gets them (click drops the styles there); `width` is the caller's check."""
+    return [unstyle(line) for line in lines]
 
 
 def row(cell_id: str, status: str, steps: int, total: int, rate: float | None) -> CellRow:
@@ -83,3 +90,79 @@ def test_a_narrow_terminal_gets_whole_values_from_the_commands(tmp_path: Path) -
     result = CliRunner().invoke(app, ["ls", "--results-dir", str(tmp_path)], env={"COLUMNS": "30"})
     assert result.exit_code == 0, result.output
     assert any(line.startswith(f"{name} ") for line in result.output.splitlines()), result.output
+
+
+def rich_layout(header: list[str], rows: list[list[str]], right: set[str], gap: int) -> list[str]:
+    """What rich's Table prints for the layout fitted_table promises (box=None, pad_edge=False)."""
+    table = Table(box=None, pad_edge=False, header_style="bold", padding=(0, gap, 0, 0))
+    for name in header:
+        table.add_column(name, justify="right" if name in right else "left", no_wrap=True)
+    for row in rows:
+        table.add_row(*row)
+    out = io.StringIO()
+    Console(file=out, width=10_000, color_system=None).print(table, soft_wrap=True)
+    return out.getvalue().splitlines()
+
+
+# What names and values hold: ASCII, accented letters (precomposed and combining), CJK and full-width forms.
+# Rare code points (fillers, variation selectors) have widths terminals disagree on; not asserted.
+LETTERS = st.one_of(
+    st.characters(min_codepoint=0x21, max_codepoint=0x7E),
+    st.characters(min_codepoint=0xC0, max_codepoint=0xFF),
+    st.sampled_from(["\u0301", "\u0308"]),  # combining acute, diaeresis
+    st.characters(min_codepoint=0x4E00, max_codepoint=0x4E80),
+    st.characters(min_codepoint=0x3041, max_codepoint=0x3096),
+    st.characters(min_codepoint=0xFF01, max_codepoint=0xFF5E),
+)
+CELL_TEXT = st.text(LETTERS, min_size=1, max_size=12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    data=st.data(),
+    n_cols=st.integers(1, 5),
+    n_rows=st.integers(0, 4),
+    narrow=st.booleans(),
+)
+def test_the_layout_is_riches_tables_on_random_tables(
+    data: st.DataObject, n_cols: int, n_rows: int, narrow: bool
+) -> None:
+    header = [f"c{i}" + data.draw(CELL_TEXT) for i in range(n_cols)]
+    rows = [[data.draw(CELL_TEXT) for _ in range(n_cols)] for _ in range(n_rows)]
+    right = set(data.draw(st.lists(st.sampled_from(header), unique=True)))
+    # narrow: a width the table cannot fit at gap 2, so the gaps narrow to 1 (no optional columns here)
+    width = 1 if narrow else 10_000
+    ours = [unstyle(line) for line in fitted_table(header, rows, width, right=right)]
+    gap = 1 if narrow and n_cols > 1 else 2
+    assert ours == rich_layout(header, rows, right, gap)
+
+
+@settings(max_examples=300, deadline=None)
+@given(text=st.text(st.one_of(LETTERS, st.just(" ")), max_size=20))
+def test_cell_width_is_richs(text: str) -> None:
+    assert cell_width(text) == cell_len(text)
+
+
+def test_styles_reach_a_terminal_and_are_dropped_in_a_pipe() -> None:
+    lines = fitted_table(["cell", "status"], [["a", Styled("failed", "red")]], 80)
+    assert lines[1] != unstyle(lines[1]) and unstyle(lines[1]) == "a     failed"
+    assert unstyle(lines[0]) == "cell  status"
+    out = io.StringIO()
+    Console(file=out, width=80, force_terminal=True, color_system="standard").print(live_renderable(lines))
+    assert "\x1b[31m" in out.getvalue()  # the Live view keeps the colour
+
+
+def test_status_in_a_pipe_prints_no_escape_codes(tmp_path: Path) -> None:
+    name = "plain"
+    cell = tmp_path / name / "happo_HalfCheetah-6x1_s1_0123456789ab"
+    cell.mkdir(parents=True)
+    (tmp_path / name / "sweep.yaml").write_text(f"name: {name}\n")
+    state = '{"cell_id": "%s", "algo": "happo", "env": "HalfCheetah-6x1", "seed": 1, "status": "failed",'
+    state += ' "attempts": 1, "total_steps": 1000, "error_tail": "boom"}'
+    (cell / "state.json").write_text(state % cell.name)
+    result = CliRunner().invoke(app, ["status", name, "--results-dir", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "\x1b" not in result.output
+    assert any(line.split()[:2] == [cell.name, "failed"] for line in result.output.splitlines()), (
+        result.output
+    )

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
+import textwrap
 from typing import TYPE_CHECKING
 
 import typer
 
-from harness.console import console, fail, fitted_table
+from harness.console import echo, fail, fitted_table, styled, terminal_width
 
 if TYPE_CHECKING:
-    from rich.table import Table
-
     from madpo.envs.info import ScenarioInfo
 
 
@@ -22,7 +21,7 @@ def _dims(dims: tuple[int, ...] | None) -> str:
     return str(low) if low == high else f"{low}-{high}"
 
 
-def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int, width: int = 80) -> Table:
+def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int, width: int = 80) -> list[str]:
     """One row per scenario; fits `width` by leaving out suite, then state (values are never cut)."""
     header = ["scenario", "agents", "act", "obs", "local", "state", "suite", "runs here"]
     rows = []
@@ -41,8 +40,7 @@ def scenarios_table(infos: list[ScenarioInfo], agent_obsk: int, width: int = 80)
             ]
         )
     table = fitted_table(header, rows, width, optional=["suite", "state"], right=header[1:6])
-    table.title = "Scenarios"
-    return table
+    return [styled("Scenarios", "italic"), *table]
 
 
 def scenarios_caption(agent_obsk: int) -> str:
@@ -62,5 +60,7 @@ def envs(
     from madpo.envs.info import scenario_table
 
     infos = scenario_table(agent_obsk)
-    console.print(scenarios_table(infos, agent_obsk, console.width), soft_wrap=True)  # run over, never cut
-    console.print(scenarios_caption(agent_obsk), markup=False, highlight=False)  # wrapped to the terminal
+    width = terminal_width()
+    for line in scenarios_table(infos, agent_obsk, width):
+        echo(line)  # a table wider than the terminal runs over, never cut
+    echo(textwrap.fill(scenarios_caption(agent_obsk), width))

@@ -8,17 +8,18 @@ from typing import Annotated
 
 import typer
 
-from harness.console import console, fitted_table
-from harness.progress import STATUS_ORDER, list_sweeps
+from harness.console import echo, fitted_table, terminal_width
 
 
 def ls_command(
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),
 ) -> None:
     """List sweeps: cells done / running / interrupted / failed / pending, and when each last changed."""
+    from harness.progress import STATUS_ORDER, list_sweeps  # here, not at every `madpo --help`
+
     listings = list_sweeps(results_dir)
     if not listings:
-        console.print(f"no sweeps under {results_dir}/", markup=False, highlight=False)
+        echo(f"no sweeps under {results_dir}/")
         return
     header = ["sweep", "cells", *STATUS_ORDER, "last change"]
     rows = []
@@ -31,5 +32,5 @@ def ls_command(
         rows.append(
             [listing.name, str(listing.cells), *(str(listing.counts[s]) for s in STATUS_ORDER), changed]
         )
-    table = fitted_table(header, rows, console.width, optional=["last change"], right=header[1:-1])
-    console.print(table, soft_wrap=True)  # soft_wrap: a table wider than the terminal runs over, never cut
+    for line in fitted_table(header, rows, terminal_width(), optional=["last change"], right=header[1:-1]):
+        echo(line)  # a table wider than the terminal runs over, never cut

@@ -5,17 +5,21 @@ from __future__ import annotations
 import shutil
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from harness import runstate
-from harness.console import console, fail
-from harness.progress import SweepSnapshot, list_sweeps, read_snapshot, render, summary_line
+from harness.console import console, echo, fail, terminal_width
+
+if TYPE_CHECKING:
+    from harness.progress import SweepSnapshot
 
 
 def find_sweep_dir(sweep: str, results_dir: Path) -> Path:
     """The directory of a sweep given by name (under results_dir) or by path; fails with the choices."""
+    from harness import runstate
+    from harness.progress import list_sweeps
+
     candidate = Path(sweep)
     if candidate.is_dir() and (candidate / runstate.GRID_FILE).exists():
         return candidate
@@ -29,6 +33,8 @@ def find_sweep_dir(sweep: str, results_dir: Path) -> Path:
 def _reconcile_with_slurm(root: Path) -> None:
     """Record Slurm tasks that ended without their runner reporting (killed for memory, cancelled, lost node),
     so the status read from disk is current."""
+    from harness import runstate
+
     if shutil.which("squeue") is None:
         return
     cell_dirs = runstate.cell_dirs(root)
@@ -53,20 +59,24 @@ def status_command(
     ] = False,
 ) -> None:
     """Cells done / running / failed / pending, running cells' steps and steps/s, and the ETA."""
+    from harness.progress import live_renderable, read_snapshot, render, summary_line  # not at `--help`
+
     root = find_sweep_dir(sweep, results_dir)
     _reconcile_with_slurm(root)
     if not watch:
-        console.print(render(read_snapshot(root), show_all=show_all, width=console.width), soft_wrap=True)
+        for line in render(read_snapshot(root), show_all=show_all, width=terminal_width()):
+            echo(line)
         return
     snapshot = read_snapshot(root)
     try:
         from rich.live import Live
 
-        with Live(render(snapshot, show_all, console.width), console=console, refresh_per_second=1) as live:
+        first = live_renderable(render(snapshot, show_all, console.width))
+        with Live(first, console=console.get(), refresh_per_second=1) as live:
             while not finished(snapshot):
                 time.sleep(1.0)
                 snapshot = read_snapshot(root)
-                live.update(render(snapshot, show_all, console.width))
+                live.update(live_renderable(render(snapshot, show_all, console.width)))
     except KeyboardInterrupt:
         return
     console.print(f"nothing left to run: {summary_line(snapshot)}", markup=False, soft_wrap=True)

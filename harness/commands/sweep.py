@@ -12,9 +12,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from harness.console import console, fail, fail_unwritable, fitted_table
-from harness.executors import EXECUTORS, ExecutorError, make_executor
-from harness.progress import LiveView, format_duration, read_snapshot, summary_line
+from harness.console import console, echo, fail, fail_unwritable, fitted_table, terminal_width
 
 if TYPE_CHECKING:
     from harness import sweep as sweeps
@@ -30,7 +28,9 @@ def sweep_command(
         int | None,
         typer.Option(min=1, help="Local worker processes (default: the sweep's, else the number of cores)"),
     ] = None,
-    executor: Annotated[str, typer.Option(help=f"Where cells run: {', '.join(EXECUTORS)}")] = "local",
+    executor: Annotated[
+        str, typer.Option(help="Where cells run: local (worker processes), slurm (submitit) or inprocess")
+    ] = "local",
     budget: Annotated[str | None, typer.Option(help="Budget profile instead of the sweep's own")] = None,
     dry_run: Annotated[
         bool, typer.Option(help="Print the expanded grid and what is done; run nothing")
@@ -47,6 +47,8 @@ def sweep_command(
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
     from harness import tensorboard as tb
+    from harness.executors import EXECUTORS, ExecutorError, make_executor
+    from harness.progress import LiveView, format_duration, read_snapshot, summary_line
 
     if tensorboard:
         os.environ[tb.ENV_SWITCH] = "1"  # the workers inherit it (local processes; Slurm exports the env)
@@ -99,7 +101,7 @@ def sweep_command(
     previous = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
     started = time.monotonic()
     try:
-        with LiveView(root, console) as view:
+        with LiveView(root, console.get()) as view:
             sweeps.run_cells(plans, runner, on_tick=view.tick)
     except ExecutorError as exc:
         fail(str(exc))  # e.g. a submission the cluster refused; the cells stay resumable
@@ -163,8 +165,8 @@ def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> Non
         )
     # algo, env and seed are also in the cell id, so a narrow terminal loses them first
     optional = ["algo", "env", "seed", *(["grid"] if grids else [])]
-    table = fitted_table(header, rows, console.width, optional=optional, right=["seed"])
-    console.print(table, soft_wrap=True)  # soft_wrap: a table wider than the terminal runs over, never cut
+    for line in fitted_table(header, rows, terminal_width(), optional=optional, right=["seed"]):
+        echo(line)  # a table wider than the terminal runs over, never cut
     will_run = sum(n for s, n in counts.items() if s in ("new", "pending", "interrupted"))
     will_run += counts.get("failed", 0) if rerun_failed else 0
     described = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))

@@ -8,7 +8,6 @@ from typing import Any
 
 import typer
 
-from harness import runstate
 from harness.console import console, fail, fail_unwritable
 
 
@@ -20,6 +19,7 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     """Write config.yaml, refusing to overwrite one that belongs to a different run."""
     from omegaconf import OmegaConf
 
+    from harness import runstate
     from madpo.config import to_yaml, upgrade_config
     from madpo.train import run_identity
 
@@ -54,6 +54,7 @@ def train(
     # The learning code (torch, MuJoCo, Hydra) loads here, not when the command line starts.
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from harness import runstate
     from harness import tensorboard as tb
     from harness.runlog import McapSink
     from madpo import metrics as M
@@ -83,7 +84,7 @@ def train(
         TextColumn("steps, return {task.fields[ret]}, {task.fields[sps]} steps/s, ETA"),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=console, transient=False) as progress:
+    with Progress(*columns, console=console.get(), transient=False) as progress:
         task = progress.add_task("train", total=None, ret="-", sps="-")
 
         def on_progress(info: dict[str, Any]) -> None:
