@@ -243,21 +243,29 @@ def test_cli_strict_missing_cells_and_bad_options(tmp_path: Path) -> None:
     (pending / "state.json").write_text(
         json.dumps({"algo": "madpo", "env": "Ant-2x4", "seed": 2, "status": "pending"})
     )
+    not_started = results / "s" / "not_started"  # an arm of the sweep with no run started yet
+    not_started.mkdir()
+    (not_started / "state.json").write_text(
+        json.dumps({"algo": "mappo", "env": "Ant-2x4", "seed": 1, "status": "pending"})
+    )
     runner = CliRunner()
     common = ["--results-dir", str(results), "--reports-dir", str(tmp_path / "reports"), "--reps", "20"]
     strict = runner.invoke(app, ["report", "s", "--strict", *common])
     assert strict.exit_code == 2
-    assert (
-        "--strict: 1 cells have no complete result, e.g. s/pending (madpo, Ant-2x4, seed 2)" in strict.output
+    assert "--strict: 2 cells have no complete result, e.g. s/not_started (mappo, Ant-2x4, seed 1)" in (
+        strict.output
     )
     assert not (tmp_path / "reports" / "s").exists()
     ok = runner.invoke(app, ["report", "s", "--export", "parquet", *common])
     assert ok.exit_code == 0, ok.output
-    assert "1 cells missing or unfinished" in ok.output
-    assert (
-        "s/pending (madpo, Ant-2x4, seed 2): status pending, no log"
-        in (tmp_path / "reports/s/index.md").read_text()
-    )
+    assert "2 cells missing or unfinished" in ok.output
+    index = (tmp_path / "reports/s/index.md").read_text()
+    assert "s/pending (madpo, Ant-2x4, seed 2): status pending, no log" in index
+    # pending cells are counted as what they are: no returns yet
+    assert "- Runs: 4 in 3 cells (algorithm x task x overrides), 2 with returns;" in index
+    assert "MADPO on Ant-2x4: 1 runs with returns (of 2 in the sweep), fewer than 5" in index
+    assert "MAPPO on Ant-2x4: no run has returns yet (of 1 in the sweep)" in index
+    assert "HAPPO on Ant-2x4: 1 runs with returns, fewer than 5" in index
     assert len(pd.read_parquet(tmp_path / "reports/s/tidy.parquet")) > 0
     for args, message in (
         (["--normalize", "zscore"], "--normalize 'zscore': must be one of reference, minmax"),

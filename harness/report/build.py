@@ -145,14 +145,15 @@ def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: Repor
     per_cell: dict[tuple[str, str, str], int] = {}
     for r in data.runs:
         key = (r.algorithm, r.scenario, r.overrides_json if r.variant_overrides else "")
-        per_cell[key] = per_cell.get(key, 0) + 1
+        per_cell[key] = per_cell.get(key, 0) + (r.key in ctx.curves)
     counts = sorted(per_cell.values())
+    with_returns = sum(counts)
     lines = [
         f"# Report: {name}",
         "",
         f"- Sweeps: {', '.join(sorted({r.sweep for r in data.runs}))} (results dir `{options.results_dir}`)",
-        f"- Runs: {len(data.runs)} in {len(per_cell)} cells (algorithm x task x overrides); runs per cell: "
-        + (f"{counts[0]}-{counts[-1]}" if counts else "0"),
+        f"- Runs: {len(data.runs)} in {len(per_cell)} cells (algorithm x task x overrides), {with_returns} "
+        "with returns; runs with returns per cell: " + (f"{counts[0]}-{counts[-1]}" if counts else "0"),
         f"- Normalisation: {ctx.normalizer.label}",
         "- Bootstrap: stratified over runs within each task (rliable's resampling), 95% percentile "
         f"intervals, seed {options.seed}; reps: {ctx.reps.describe()}",

@@ -41,10 +41,15 @@ def coverage(ctx: ReportContext) -> None:
                 else "-",
             }
         )
-        if len(members) < MIN_RUNS:
+        # counted by runs with returns: a sweep's pending cells are runs in name only
+        arm = f"{label} on {scenario}{' ' + overrides if overrides else ''}"
+        of = f" (of {len(members)} in the sweep)" if len(with_curve) < len(members) else ""
+        if not with_curve:
+            ctx.warn(f"{arm}: no run has returns yet{of}; it is in no figure or table of scores")
+        elif len(with_curve) < MIN_RUNS:
             ctx.warn(
-                f"{label} on {scenario}{' ' + overrides if overrides else ''}: {len(members)} runs, fewer "
-                f"than {MIN_RUNS}; its confidence intervals are unreliable"
+                f"{arm}: {len(with_curve)} runs with returns{of}, fewer than {MIN_RUNS}; its confidence "
+                "intervals are unreliable"
             )
     ctx.save_table(
         tables.Table(
