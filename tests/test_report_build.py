@@ -469,6 +469,9 @@ def test_an_arm_on_fewer_tasks_is_left_out_of_the_aggregates_instead_of_shrinkin
     # it is still a line of the per-task figure and a column of the per-task table
     assert "MADPO σ=30" in result.contents["fig2_task_curves"]["legend"]
     assert "MADPO σ=30" in pd.read_csv(result.directory / "table_final_returns.csv").columns
+    # and the captions say so (they once claimed "the runs without overrides")
+    assert "over each arm's finished runs" in (result.directory / "table_final_returns.md").read_text()
+    assert "of every arm (an algorithm and the overrides" in (result.directory / "index.md").read_text()
 
 
 def test_sweeps_that_differ_only_in_budget_are_kept_apart(tmp_path: Path) -> None:

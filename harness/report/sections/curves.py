@@ -30,7 +30,8 @@ def per_task_curves(ctx: ReportContext) -> None:
         fig,
         "fig2_task_curves",
         "Per-task return curves (paper Fig. 2 and 7)",
-        f"{RETURNS[ctx.metric]}, raw (not normalised), of the runs without overrides, interpolated on a "
+        f"{RETURNS[ctx.metric]}, raw (not normalised), of every arm (an algorithm and the overrides that "
+        f"set its runs apart, as labelled), interpolated on a "
         f"{GRID_POINTS}-point step grid inside each run's own range (never extrapolated); line: mean over "
         f"runs, band: 95% stratified-bootstrap CI ({ctx.reps.curve} reps per point). Runs reaching each "
         "point: coverage_curves.csv. A run that failed part-way counts up to its failure, where an x "

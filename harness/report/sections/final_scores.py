@@ -80,7 +80,7 @@ def _per_task_table(ctx: ReportContext, lines: dict[str, dict[str, list[Curve]]]
         tables.Table(
             "table_final_returns",
             "Final return per task",
-            f"Mean final score (raw; {FINAL[ctx.metric]}) over the finished runs without overrides, "
+            f"Mean final score (raw; {FINAL[ctx.metric]}) over each arm's finished runs, "
             f"95% bootstrap CI over runs ({ctx.reps.aggregate} reps), n = runs.",
             pd.DataFrame(rows),
         )
