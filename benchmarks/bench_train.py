@@ -40,6 +40,13 @@ SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
 GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000, "harl_preset_cost": 1.10}
 TRAINER_OVER_RAW = {"HalfCheetah-6x1": 0.5, "Ant-4x2": 0.8, "Humanoid-17x1": 0.5}  # issue 12's goals
 PLAIN = "happo/plain"  # HAPPO with preset=plain: the trainer before the HARL defaults
+# --preset-parts: HAPPO (HARL preset) with one of the preset's settings back at plain's, to split its cost
+PRESET_PARTS = {
+    "LayerNorms": "train.layer_norm=false",
+    "observation standardisation": "train.obs_standardize=false",
+    "sigmoid std": "train.std=exp",
+    "affine action map": "train.action_map=clip",
+}
 
 
 def pin_to_one_cpu() -> int | None:
@@ -157,6 +164,11 @@ def main() -> None:
         default="256,1000",
         help="extra MADPO rows at these algo.divergence_samples values, comma-separated ('' for none)",
     )
+    parser.add_argument(
+        "--preset-parts",
+        action="store_true",
+        help="also HAPPO with each HARL-preset setting switched off alone: what each costs",
+    )
     args = parser.parse_args()
     if args.iterations < 1:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
@@ -174,6 +186,8 @@ def main() -> None:
     variants = {name: [f"algo={name}"] for name in algorithms}
     variants |= {f"madpo/n={n}": ["algo=madpo", f"algo.divergence_samples={n}"] for n in extra}
     variants[PLAIN] = ["algo=happo", "preset=plain"]
+    if args.preset_parts:
+        variants |= {f"happo/-{part}": ["algo=happo", override] for part, override in PRESET_PARTS.items()}
     print(
         f"bench-train: 20 envs x 200 steps, 5 PPO epochs, torch_threads=1, pinned to cpu {cpu}, "
         f"{args.iterations} measured iterations each (median), load average {os.getloadavg()[0]:.1f}"
@@ -183,13 +197,14 @@ def main() -> None:
         chosen = {n: o for n, o in variants.items() if k == 0 or n != "madpo_released"}
         results[scenario] = bench_scenario(scenario, chosen, args.iterations)
         print(f"\n{scenario}")
+        w = max(12, *(len(name) for name in results[scenario]))
         print(
-            f"  {'algo':<12} {'steps/s':>8} {'(cpu)':>8} {'rollout s':>10} {'update s':>9} "
+            f"  {'algo':<{w}} {'steps/s':>8} {'(cpu)':>8} {'rollout s':>10} {'update s':>9} "
             f"{'wall/HAPPO':>11} {'cpu/HAPPO':>10} {'pooled/HAPPO':>13}"
         )
         for name, row in results[scenario].items():
             print(
-                f"  {name:<12} {row['steps_per_s_wall']:>8.0f} {row['steps_per_s_cpu']:>8.0f} "
+                f"  {name:<{w}} {row['steps_per_s_wall']:>8.0f} {row['steps_per_s_cpu']:>8.0f} "
                 f"{row['rollout_wall_s']:>10.3f} {row['update_wall_s']:>9.3f} "
                 f"{row['wall_vs_happo']:>10.2f}x {row['cpu_vs_happo']:>9.2f}x "
                 f"{row['pooled_vs_happo']:>12.2f}x"
@@ -233,6 +248,13 @@ def main() -> None:
     for scenario, ratio in cost.items():
         cpu_ratio = 1.0 / results[scenario][PLAIN]["cpu_vs_happo"]
         print(f"{scenario} HAPPO HARL preset / plain: {ratio:.2f} wall, {cpu_ratio:.2f} cpu")
+        if args.preset_parts:
+            # what switching one setting off saves, as a share of the HARL-preset iteration (CPU time)
+            parts = ", ".join(
+                f"{part} {1.0 - results[scenario][f'happo/-{part}']['cpu_vs_happo']:+.0%}"
+                for part in PRESET_PARTS
+            )
+            print(f"  {scenario} HARL preset's parts (HAPPO iteration saved with each off alone): {parts}")
     checks["harl_preset_cost"] = {
         "value": max(cost.values()),
         "goal": f"<= {GOALS['harl_preset_cost']}",
