@@ -79,7 +79,7 @@ def status_command(
                 live.update(live_renderable(render(snapshot, show_all, console.width)))
     except KeyboardInterrupt:
         return
-    console.print(f"nothing left to run: {summary_line(snapshot)}", markup=False, soft_wrap=True)
+    echo(f"nothing left to run: {summary_line(snapshot)}")
 
 
 def finished(snapshot: SweepSnapshot) -> bool:
