@@ -472,6 +472,13 @@ def test_an_arm_on_fewer_tasks_is_left_out_of_the_aggregates_instead_of_shrinkin
     # and the captions say so (they once claimed "the runs without overrides")
     assert "over each arm's finished runs" in (result.directory / "table_final_returns.md").read_text()
     assert "of every arm (an algorithm and the overrides" in (result.directory / "index.md").read_text()
+    # an algorithm of its own on one task (the released preset on one robot) is left out the same way
+    for seed in (1, 2):
+        write_run(results / "main", "madpo_released", "HalfCheetah-6x1", seed, 10)
+    again = build_report(ReportOptions([], reps=20, results_dir=results, reports_dir=tmp_path / "r2"))
+    aggregates = pd.read_csv(again.directory / "table_aggregates.csv")
+    assert sorted(aggregates["algorithm"]) == ["HAPPO", "MADPO"] and (aggregates["runs"] == 6).all()
+    assert any("left out of the final aggregates" in w and "MADPO_RELEASED" in w for w in again.warnings)
 
 
 def test_sweeps_that_differ_only_in_budget_are_kept_apart(tmp_path: Path) -> None:

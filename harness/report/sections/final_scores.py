@@ -25,11 +25,14 @@ def final_scores(ctx: ReportContext) -> None:
     # Aggregate over the tasks where every plain arm (an algorithm without overrides; every arm when
     # there is none) has a finished run. An arm run on fewer tasks (a lambda or sigma study beside the
     # main grid) is left out of the aggregates rather than shrinking the comparison to its tasks.
+    # An algorithm run on fewer tasks than the others (the released preset on one robot of three) is left
+    # out the same way: the tasks are those of the plain arms that cover the most of them.
     plain = {ctx.arm(c.run) for c in ctx.plain} & set(finals) or set(finals)
     covered = {
         k: {t for j, t in enumerate(tasks_all) if np.isfinite(m[:, j]).any()} for k, m in finals.items()
     }
-    tasks = [t for t in tasks_all if all(t in covered[k] for k in plain)]
+    widest = max((len(covered[k]) for k in plain), default=0)
+    tasks = [t for t in tasks_all if all(t in covered[k] for k in plain if len(covered[k]) == widest)]
     partial = sorted((k for k in finals if not set(tasks) <= covered[k]), key=figures.label_order)
     if tasks and partial:
         ctx.warn(
