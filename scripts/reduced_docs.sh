@@ -14,7 +14,8 @@ mkdir -p "$OUT"
 for f in fig2_task_curves.png fig4_iqm.png fig_aggregates.png fig_profiles.png \
          table_aggregates.md table_aggregates.csv table_final_returns.md table_final_returns.csv \
          table_improvement.md table_improvement.csv table_runs.md table_runs.csv \
-         table5_throughput.md table5_throughput.csv; do
+         table5_throughput.md table5_throughput.csv fig_improvement.png \
+         incentive_strength.md incentive_strength.csv incentive_strength.png; do
   [[ -f reports/reduced/$f ]] && cp "reports/reduced/$f" "$OUT/$f"
 done
 echo "reduced_docs: copied the report's figures and tables into $OUT/"
