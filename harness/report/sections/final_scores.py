@@ -23,10 +23,9 @@ def final_scores(ctx: ReportContext) -> None:
         finals[label] = scores
         early_all += early
     # Aggregate over the tasks where every plain arm (an algorithm without overrides; every arm when
-    # there is none) has a finished run. An arm run on fewer tasks (a lambda or sigma study beside the
-    # main grid) is left out of the aggregates rather than shrinking the comparison to its tasks.
-    # An algorithm run on fewer tasks than the others (the released preset on one robot of three) is left
-    # out the same way: the tasks are those of the plain arms that cover the most of them.
+    # there is none) that covers the most tasks has a finished run. An arm on fewer tasks (a lambda or
+    # sigma study beside the main grid, the released preset on one robot of three) is left out of the
+    # aggregates rather than shrinking the comparison to its tasks.
     plain = {ctx.arm(c.run) for c in ctx.plain} & set(finals) or set(finals)
     covered = {
         k: {t for j, t in enumerate(tasks_all) if np.isfinite(m[:, j]).any()} for k, m in finals.items()
