@@ -14,8 +14,9 @@ three on a busy machine and the one the goal (MADPO <= 1.10x HAPPO) is checked o
 measured in the same process: after each of HAPPO's iterations, bare `mj_step` on copies of the model replays
 that iteration's controls from the states it started at (resetting a copy where the rollout's episode
 ended), and "HAPPO trainer / raw physics" is the trainer's env steps per CPU second over raw physics'
-(goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2). Results go to
-results/bench/train.json.
+(goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2); HATRPO / HAPPO pooled has the goal
+<= 2.0 on Walker2d-6x1 and Humanoid-17x1. `--algorithms hatrpo,madpo` runs only those beside HAPPO (and
+HAPPO under preset=plain). Results go to results/bench/train.json.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from madpo.train import build, run_iteration, versions
 
 SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
 GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000, "harl_preset_cost": 1.10}
+HATRPO_OVER_HAPPO = {"Walker2d-6x1": 2.0, "Humanoid-17x1": 2.0}  # issue 12's goals, pooled
 TRAINER_OVER_RAW = {"HalfCheetah-6x1": 0.5, "Ant-4x2": 0.8, "Humanoid-17x1": 0.5}  # issue 12's goals
 PLAIN = "happo/plain"  # HAPPO with preset=plain: the trainer before the HARL defaults
 # --preset-parts: HAPPO (HARL preset) with one of the preset's settings back at plain's, to split its cost
@@ -165,6 +167,11 @@ def main() -> None:
         help="extra MADPO rows at these algo.divergence_samples values, comma-separated ('' for none)",
     )
     parser.add_argument(
+        "--algorithms",
+        default="",
+        help="comma-separated registry names to run beside HAPPO (default: every algorithm)",
+    )
+    parser.add_argument(
         "--preset-parts",
         action="store_true",
         help="also HAPPO with each HARL-preset setting switched off alone: what each costs",
@@ -181,8 +188,15 @@ def main() -> None:
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     if not scenarios:
         parser.error("--scenarios is empty")
+    chosen_algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+    unknown = sorted(set(chosen_algorithms) - set(registered()))
+    if unknown:
+        parser.error(f"--algorithms: unknown {', '.join(unknown)} (known: {', '.join(registered())})")
     cpu = pin_to_one_cpu()
-    algorithms = ["happo", *[a for a in registered() if a != "happo"]]
+    others = chosen_algorithms or list(registered())
+    algorithms = ["happo", *[a for a in others if a != "happo"]]
+    if "madpo" not in algorithms:
+        extra = []  # the divergence-sample rows are MADPO's
     variants = {name: [f"algo={name}"] for name in algorithms}
     variants |= {f"madpo/n={n}": ["algo=madpo", f"algo.divergence_samples={n}"] for n in extra}
     variants[PLAIN] = ["algo=happo", "preset=plain"]
@@ -228,6 +242,14 @@ def main() -> None:
             "goal": f"<= {GOALS['madpo_over_happo_pooled']}",
             "met": worst <= GOALS["madpo_over_happo_pooled"],
         }
+    for scenario, goal in HATRPO_OVER_HAPPO.items():
+        if "hatrpo" in algorithms and scenario in results:
+            ratio = results[scenario]["hatrpo"]["pooled_vs_happo"]
+            checks[f"hatrpo_over_happo_pooled_{scenario}"] = {
+                "value": ratio,
+                "goal": f"<= {goal}",
+                "met": ratio <= goal,
+            }
     if "HalfCheetah-6x1" in results:
         hc = results["HalfCheetah-6x1"]["happo"]["steps_per_s_wall"]
         checks["happo_halfcheetah_steps_per_s"] = {

@@ -160,6 +160,63 @@ class StackedActors:
         return h
 
 
+class MeanTangents:
+    """Jacobian-vector products of an actor's action mean at fixed parameters: v -> J v, J = d mean / d theta.
+
+    HATRPO's Fisher-vector products need J v ten times per agent and iteration. Autograd's options are slow
+    here: a backward pass through the KL gradient's graph (double backward through LayerNorm costs several
+    gradients), or torch.func.jvp (forward-mode LayerNorm). The MLP is only Linear, ReLU and LayerNorm, so
+    the forward pass is traced once (each layer's input, ReLU mask, normalised features) and every product
+    is then pushed through the cached trace: two matmuls per Linear layer and a few elementwise passes per
+    LayerNorm. tests/test_hatrpo.py checks it against torch.func.jvp.
+    """
+
+    def __init__(self, mean_net: nn.Sequential, obs: Tensor):
+        # per layer: (kind, module, cached primal tensors); the primal pass runs once, without a graph
+        self.steps: list[tuple[str, nn.Module, tuple[Tensor, ...]]] = []
+        x = obs
+        with torch.no_grad():
+            for module in mean_net:
+                kind = _layer_kind(module)
+                if kind == _LINEAR:
+                    self.steps.append((kind, module, (x,)))
+                    x = torch.addmm(module.bias, x, module.weight.t())
+                elif kind == _RELU:
+                    mask = (x > 0).to(x.dtype)
+                    self.steps.append((kind, module, (mask,)))
+                    x = x * mask
+                else:
+                    centred = x - x.mean(-1, keepdim=True)
+                    rstd = torch.rsqrt(centred.square().mean(-1, keepdim=True) + module.eps)
+                    normalised = centred * rstd
+                    self.steps.append((kind, module, (normalised, rstd)))
+                    x = torch.addcmul(module.bias, normalised, module.weight)
+        self.params = [p for _, module, _ in self.steps for p in module.parameters()]
+
+    def __call__(self, tangents: Sequence[Tensor]) -> Tensor:
+        """J v for `tangents`, one per parameter in `self.params` order (mean_net.parameters()'s)."""
+        of = dict(zip((id(p) for p in self.params), tangents, strict=True))
+        dx: Tensor | None = None  # the input (observations) has no tangent
+        with torch.no_grad():
+            for kind, module, cached in self.steps:
+                if kind == _LINEAR:
+                    d = torch.addmm(of[id(module.bias)], cached[0], of[id(module.weight)].t())
+                    dx = d if dx is None else d.addmm_(dx, module.weight.t())
+                elif kind == _RELU:
+                    dx = None if dx is None else dx * cached[0]
+                else:
+                    normalised, rstd = cached
+                    d = torch.addcmul(of[id(module.bias)], normalised, of[id(module.weight)])
+                    if dx is not None:
+                        # d normalised = rstd (dx - mean(dx) - normalised mean(normalised dx))
+                        t = dx - dx.mean(-1, keepdim=True)
+                        t.addcmul_(normalised, (normalised * dx).mean(-1, keepdim=True), value=-1.0)
+                        d.addcmul_(t.mul_(rstd), module.weight)
+                    dx = d
+        assert dx is not None  # an MLP ends with a Linear layer
+        return dx
+
+
 _LINEAR, _RELU, _NORM = "linear", "relu", "norm"
 
 
@@ -170,7 +227,10 @@ def _layer_kind(module: nn.Module) -> str:
         return _RELU
     if isinstance(module, nn.LayerNorm):
         return _NORM
-    raise TypeError(f"StackedActors: no batched form for {type(module).__name__}")
+    raise TypeError(
+        f"{type(module).__name__} has no hand-written batched or tangent form "
+        "(the MLPs are Linear, ReLU and LayerNorm)"
+    )
 
 
 class Critic(nn.Module):

@@ -11,9 +11,10 @@ from test_happo import SPEC, random_batch
 from madpo import metrics as M
 from madpo.algos import make_algorithm
 from madpo.algos.base import NonFiniteLoss
-from madpo.algos.hatrpo import TRUST_ACCEPTED, TRUST_KL, conjugate_gradient
+from madpo.algos.hatrpo import TRUST_ACCEPTED, TRUST_KL, conjugate_gradient, fisher_vector_product
 from madpo.config import ConfigError, compose_config
 from madpo.divergence import gaussian_kl
+from madpo.nets import GaussianActor, MeanTangents
 from madpo.sink import TOPIC_ITERATION, MemorySink
 from madpo.train import train_run
 
@@ -42,6 +43,60 @@ def test_conjugate_gradient_solves_a_known_spd_system() -> None:
     assert torch.equal(
         conjugate_gradient(matvec, torch.zeros(6, dtype=torch.float64), iters=6), torch.zeros(6)
     )
+
+
+def random_actor(layer_norm: bool, std_mode: str, seed: int) -> GaussianActor:
+    """A float64 actor whose LayerNorms have random weights and biases (not the identity they start as)."""
+    torch.manual_seed(seed)
+    actor = GaussianActor(7, 3, [16, 8], 0.5, 0.5, layer_norm=layer_norm, std_mode=std_mode).double()
+    with torch.no_grad():
+        for module in actor.mean_net:
+            if isinstance(module, torch.nn.LayerNorm):
+                module.weight.normal_()
+                module.bias.normal_()
+        actor.std_param.uniform_(-1.0, 1.0)
+    return actor
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_mean_tangents_equal_forward_mode_autodiff(layer_norm: bool) -> None:
+    actor = random_actor(layer_norm, "exp", seed=1)
+    net = actor.mean_net
+    obs = torch.randn(50, 7, dtype=torch.float64)
+    params = tuple(p.detach() for p in net.parameters())
+    tangents = tuple(torch.randn_like(p) for p in params)
+    names = [name for name, _ in net.named_parameters()]
+
+    def mean_of(*weights: torch.Tensor) -> torch.Tensor:
+        return torch.func.functional_call(net, dict(zip(names, weights, strict=True)), (obs,))
+
+    _, expected = torch.func.jvp(mean_of, params, tangents)
+    torch.testing.assert_close(MeanTangents(net, obs)(tangents), expected, rtol=1e-10, atol=1e-12)
+
+
+def test_mean_tangents_name_a_layer_they_cannot_push_through() -> None:
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Tanh(), torch.nn.Linear(4, 2))
+    with pytest.raises(TypeError, match="Tanh has no hand-written"):
+        MeanTangents(net, torch.randn(5, 3))
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+@pytest.mark.parametrize("std_mode", ["exp", "sigmoid"])
+def test_fisher_vector_product_is_the_hessian_of_the_mean_kl(layer_norm: bool, std_mode: str) -> None:
+    """The Gauss-Newton product J^T H J v equals HARL's grad (grad KL . v) at theta_old, plus damping."""
+    actor = random_actor(layer_norm, std_mode, seed=2)
+    obs = torch.randn(40, 7, dtype=torch.float64)
+    params = [*actor.mean_net.parameters(), actor.std_param]
+    with torch.no_grad():
+        old_mean, old_log_std = actor(obs), actor.log_std.clone()
+    kl = gaussian_kl(old_mean, old_log_std, actor(obs), actor.log_std).mean()
+    kl_grad = torch.cat([g.reshape(-1) for g in torch.autograd.grad(kl, params, create_graph=True)])
+    product = fisher_vector_product(actor, obs, actor(obs), damping=0.1)
+    for _ in range(3):  # the products reuse one graph and one trace
+        v = torch.randn(kl_grad.numel(), dtype=torch.float64)
+        hessian_v = torch.autograd.grad(kl_grad @ v, params, retain_graph=True)
+        expected = torch.cat([h.reshape(-1) for h in hessian_v]) + 0.1 * v
+        torch.testing.assert_close(product(v), expected, rtol=1e-9, atol=1e-11)
 
 
 def on_policy_agent_batch(algo, agent: int = 0, n: int = 256):

@@ -7,7 +7,9 @@ step, as HARL's hatrpo does:
     maximise  L(theta) = E[r_theta(a^i | o^i) M A]   subject to   E[KL(pi_old^i || pi_theta^i)] <= delta
 
 - g = grad L at theta_old; x = F^-1 g by `cg_iters` conjugate-gradient steps on the Fisher-vector product
-  F v = grad (grad KL . v) + cg_damping v (KL of the diagonal Gaussians in closed form, batch mean).
+  (F + cg_damping I) v, F the Hessian of the batch-mean KL of the diagonal Gaussians at theta_old. HARL
+  takes it as grad (grad KL . v), a backward pass through the KL gradient's graph; here it is the same
+  matrix in its Gauss-Newton form J^T H J v (`fisher_vector_product`), about 3x cheaper with LayerNorms.
 - Full step beta x, beta = sqrt(2 delta / x^T F x): the step reaching KL = delta on the quadratic model.
 - Backtracking line search over `line_search_steps` fractions 1, b, b^2, ... (b = backtrack_coef): the first
   that keeps the measured KL < delta, improves L, and achieves more than `line_search_accept_ratio` of the
@@ -28,6 +30,7 @@ from madpo import metrics as M
 from madpo.algos.base import ExtraTerm, check_finite, register, sample_kl
 from madpo.algos.happo import HAPPO
 from madpo.divergence import gaussian_kl
+from madpo.nets import GaussianActor, MeanTangents, gaussian_log_prob
 
 # HATRPO's own diagnostics (means over agents): the trust region's measured KL and how often a step is kept.
 TRUST_KL = "trust/kl"  # closed-form KL(pi_old || pi_new) after the accepted step (0 when rejected)
@@ -55,6 +58,38 @@ def conjugate_gradient(
     return x
 
 
+def fisher_vector_product(
+    actor: GaussianActor, obs: Tensor, mean: Tensor, damping: float
+) -> Callable[[Tensor], Tensor]:
+    """v -> (F + damping I) v over [*actor.mean_net.parameters(), actor.std_param], at the current parameters.
+
+    `mean` is actor(obs) with its graph, which every product's backward pass reuses (retain_graph).
+
+    F is the Hessian of mean_n KL(pi_old(.|o_n) || pi_theta(.|o_n)) at theta = theta_old. There the KL's
+    gradient in the policy's outputs is zero, so F = J^T H J exactly: J the Jacobian of the outputs (the
+    action mean of every sample, the log std), H the KL's Hessian in them, diagonal: 1 / (N var_d) for each
+    mean entry, 2 for each log std. A product is one tangent pass (MeanTangents) and one backward pass of
+    the mean, instead of a backward pass through the KL gradient's graph.
+    """
+    net = actor.mean_net
+    tangents = MeanTangents(net, obs)
+    net_params = tangents.params
+    sizes = [p.numel() for p in net_params]
+    n_net = sum(sizes)
+    log_std = actor.log_std
+    # each log std depends on its own parameter only, so d log_std / d std_param is this diagonal
+    (log_std_slope,) = torch.autograd.grad(log_std.sum(), actor.std_param)
+    mean_weight = torch.exp(-2.0 * log_std.detach()) / mean.shape[0]
+    std_weight = 2.0 * log_std_slope.square()
+
+    def product(v: Tensor) -> Tensor:
+        jv = tangents([part.view_as(p) for part, p in zip(v[:n_net].split(sizes), net_params, strict=True)])
+        jt_hjv = torch.autograd.grad(mean, net_params, jv * mean_weight, retain_graph=True)
+        return torch.cat([*(g.reshape(-1) for g in jt_hjv), std_weight * v[n_net:]]) + damping * v
+
+    return product
+
+
 @register
 class HATRPO(HAPPO):
     name = "hatrpo"
@@ -78,30 +113,22 @@ class HATRPO(HAPPO):
         delta, damping = float(algo.kl_threshold), float(algo.cg_damping)
         accept_ratio, backtrack = float(algo.line_search_accept_ratio), float(algo.backtrack_coef)
         actor = self.actors[agent]
-        params = [p for p in actor.parameters()]
-        with torch.no_grad():
-            old_mean, old_log_std = actor(obs), actor.log_std.detach().clone()
+        params = [*actor.mean_net.parameters(), actor.std_param]  # fisher_vector_product's order
         old_params = parameters_to_vector(params).detach()
+        mean = actor(obs)  # with its graph: the gradient and every Fisher-vector product use it
+        old_mean, old_log_std = mean.detach(), actor.log_std.detach().clone()
 
-        def surrogate() -> Tensor:
-            return (torch.exp(actor.log_prob(obs, actions) - old_log_probs) * weights).mean()
+        def surrogate_of(mean: Tensor) -> tuple[Tensor, Tensor]:
+            log_probs = gaussian_log_prob(actions, mean, actor.log_std)
+            return (torch.exp(log_probs - old_log_probs) * weights).mean(), log_probs
 
-        def mean_kl() -> Tensor:
-            return gaussian_kl(old_mean, old_log_std, actor(obs), actor.log_std).mean()
-
-        objective = surrogate()
+        objective, _ = surrogate_of(mean)
         check_finite(objective, f"{M.LOSS_POLICY} of agent {agent}")
-        grad = parameters_to_vector(torch.autograd.grad(objective, params))
+        grad = parameters_to_vector(torch.autograd.grad(objective, params, retain_graph=True))
         grad_norm = grad.norm()
         check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
-        # d KL / d theta with its graph kept: each Fisher-vector product is then one backward pass
-        kl_grad = parameters_to_vector(torch.autograd.grad(mean_kl(), params, create_graph=True))
-
-        def fisher_product(v: Tensor) -> Tensor:
-            hv = torch.autograd.grad(kl_grad @ v, params, retain_graph=True)
-            return parameters_to_vector(hv) + damping * v
-
-        accepted, kl_new = 0.0, 0.0
+        fisher_product = fisher_vector_product(actor, obs, mean, damping)
+        accepted, kl_new, new_log_probs = 0.0, 0.0, None
         step_dir = conjugate_gradient(fisher_product, grad, algo.cg_iters)
         curvature = step_dir @ fisher_product(step_dir)
         if torch.isfinite(curvature) and curvature > 0:
@@ -111,8 +138,10 @@ class HATRPO(HAPPO):
             with torch.no_grad():
                 for _ in range(algo.line_search_steps):
                     vector_to_parameters(old_params + fraction * full_step, params)
-                    improvement = float(surrogate() - objective)
-                    kl_new = float(mean_kl())
+                    trial_mean = actor(obs)  # one forward pass for both the surrogate and the KL
+                    trial, new_log_probs = surrogate_of(trial_mean)
+                    improvement = float(trial - objective)
+                    kl_new = float(gaussian_kl(old_mean, old_log_std, trial_mean, actor.log_std).mean())
                     if (
                         kl_new < delta
                         and improvement > 0.0
@@ -121,12 +150,11 @@ class HATRPO(HAPPO):
                         accepted = 1.0
                         break
                     fraction *= backtrack
-        if not accepted:
-            with torch.no_grad():
-                vector_to_parameters(old_params, params)
-            kl_new = 0.0
         with torch.no_grad():
-            new_log_probs = actor.log_prob(obs, actions)
+            if not accepted:
+                vector_to_parameters(old_params, params)
+                kl_new, new_log_probs = 0.0, actor.log_prob(obs, actions)
+            assert new_log_probs is not None
             loss = -(torch.exp(new_log_probs - old_log_probs) * weights).mean()
             return {
                 M.LOSS_POLICY: loss.item(),
