@@ -334,6 +334,29 @@ def test_figure_functions_show_what_they_are_given() -> None:
     assert described["panels"] == ["Ant", "Ant"] and described["legend"] == ["MADPO", "HAPPO"]
 
 
+def test_a_diverging_arm_is_drawn_off_scale_instead_of_flattening_the_other_curves() -> None:
+    def est(values: list[float]) -> stats.Estimate:
+        point = np.array(values)
+        return stats.Estimate(point, point - 50.0, point + 50.0, 10)
+
+    steps = np.array([0.0, 1.0, 2.0])
+    lines = {"HAPPO": est([0.0, 900.0, 2000.0]), "MADPO": est([0.0, 1200.0, 2500.0])}
+    fig = figures.curve_figure(
+        [figures.CurvePanel("Cheetah", steps, {**lines, "released": est([0.0, -3e5, -7.5e6])})], "r", "t"
+    )
+    low, high = fig.axes[0].get_ylim()
+    assert -500.0 < low < -50.0 and 2550.0 < high < 3000.0  # the two learning arms fill the panel
+    notes = [t.get_text() for t in fig.axes[0].texts]
+    assert notes == ["off scale: released -7.5e+06"]
+    # arms of one scale keep matplotlib's own limits and get no note
+    fig = figures.curve_figure([figures.CurvePanel("Cheetah", steps, lines)], "r", "t")
+    assert len(fig.axes[0].texts) == 0 and fig.axes[0].get_ylim()[0] < -50.0
+    # a line far above the rest is off scale too; when most lines would be, none is
+    limits, off = figures.off_scale_lines({**lines, "runaway": est([0.0, 1e6, 1e7])})
+    assert off == {"runaway": 1e7 + 50.0} and limits is not None and limits[1] < 3000.0
+    assert figures.off_scale_lines({"a": est([0.0, 1.0, 2.0]), "b": est([1e7, 1e7, 1e7])}) == (None, {})
+
+
 def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the_runs(tmp_path: Path) -> None:
     results = tmp_path / "results"
     for seed in (1, 2):

@@ -84,8 +84,14 @@ def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols:
         ax.set_ylabel(ylabel, fontsize=8)
         ax.grid(alpha=0.3)
         ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-        if panel.note:
-            ax.text(0.02, 0.98, panel.note, transform=ax.transAxes, va="top", fontsize=7, color="0.35")
+        note = panel.note
+        ylim, off_scale = off_scale_lines(panel.lines)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+            extremes = ", ".join(f"{label} {value:.3g}" for label, value in off_scale.items())
+            note = f"{note}\noff scale: {extremes}" if note else f"off scale: {extremes}"
+        if note:
+            ax.text(0.02, 0.98, note, transform=ax.transAxes, va="top", fontsize=7, color="0.35")
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     height = fig.get_figheight()
@@ -94,6 +100,41 @@ def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols:
     # Keep the title and legend rows (about 0.3 inch each) above the panels.
     fig.tight_layout(rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
     return fig
+
+
+OFF_SCALE_FACTOR = 10.0  # a line reaching this many times the other lines' span beyond them is off scale
+
+
+def off_scale_lines(lines: dict[str, Estimate]) -> tuple[tuple[float, float] | None, dict[str, float]]:
+    """y-limits fitting the other lines when some lines run far outside them (a diverging arm at -1e7
+    beside returns in the thousands would flatten every other curve), and those lines' extreme values.
+
+    A line is off scale when its band reaches more than OFF_SCALE_FACTOR times the other lines' joint span
+    beyond that span. Nothing is clipped when no line, or more than half of them, would be.
+    """
+    ranges = {}
+    for label, est in lines.items():
+        values = np.concatenate([np.asarray(est.low, float), np.asarray(est.high, float)])
+        values = values[np.isfinite(values)]
+        if values.size:
+            ranges[label] = (float(values.min()), float(values.max()))
+    off: dict[str, float] = {}
+    for label, (lo, hi) in ranges.items():
+        others = [r for other, r in ranges.items() if other != label]
+        if not others:
+            continue
+        o_lo, o_hi = min(r[0] for r in others), max(r[1] for r in others)
+        span = max(o_hi - o_lo, 1e-12)
+        if o_lo - lo > OFF_SCALE_FACTOR * span:
+            off[label] = lo
+        elif hi - o_hi > OFF_SCALE_FACTOR * span:
+            off[label] = hi
+    if not off or 2 * len(off) > len(ranges):
+        return None, {}
+    kept = [r for label, r in ranges.items() if label not in off]
+    lo, hi = min(r[0] for r in kept), max(r[1] for r in kept)
+    margin = 0.05 * max(hi - lo, 1e-12)
+    return (lo - margin, hi + margin), off
 
 
 def _legend(fig: Figure, labels: list[str], colors: dict[str, str], width: float) -> int:
