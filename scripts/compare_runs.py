@@ -1,0 +1,96 @@
+"""Compare two runs of one config iteration by iteration: are they bit-identical, and if not, do they agree?
+
+    python scripts/compare_runs.py RUN_A RUN_B [--metric episode_return] [--every 5]
+
+For a change meant only for speed (issue 12): train the same config and seed with the old code
+(PYTHONPATH=<old checkout> madpo train ... --run-dir A) and the new (--run-dir B), then compare. It prints
+the first iteration at which any logged training metric differs (timings aside), the chosen metric of both
+runs side by side, and both runs' evaluation returns. Exit status 0 whichever way they fall; 2 when a run
+log cannot be read or the runs have no iterations in common.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from harness.runlog import RunLogError, read_run
+from madpo import metrics as M
+from madpo.sink import TOPIC_EVAL, TOPIC_ITERATION
+
+# what differs between two identical runs anyway: clocks and rates
+TIMING = {M.WALL_TIME, M.CPU_TIME, M.STEPS_PER_S, M.ROLLOUT_TIME, M.UPDATE_TIME, M.EVAL_TIME}
+
+
+def records(run_dir: Path, topic: str) -> dict[int, dict[str, Any]]:
+    """The run's records of `topic` by iteration (a resumed run's repeated iteration: the last wins)."""
+    log = read_run(run_dir / "run.mcap", topics=[topic])
+    return {int(r[M.ITERATION]): r for r in log.records.get(topic, [])}
+
+
+def same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def first_difference(a: dict[int, dict], b: dict[int, dict]) -> tuple[int, str] | None:
+    """(iteration, metric) of the first logged value, timings aside, that differs between the runs."""
+    for iteration in sorted(set(a) & set(b)):
+        for key in sorted((set(a[iteration]) | set(b[iteration])) - TIMING):
+            if not same(a[iteration].get(key), b[iteration].get(key)):
+                return iteration, key
+    return None
+
+
+def fmt(value: Any) -> str:
+    return "-" if value is None else f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_a", type=Path)
+    parser.add_argument("run_b", type=Path)
+    parser.add_argument("--metric", default=M.EPISODE_RETURN, help="iteration metric to print side by side")
+    parser.add_argument("--every", type=int, default=5, help="print every n-th common iteration")
+    args = parser.parse_args()
+    if args.every < 1:
+        parser.error(f"--every must be >= 1, got {args.every}")
+    try:
+        a, b = records(args.run_a, TOPIC_ITERATION), records(args.run_b, TOPIC_ITERATION)
+        eval_a, eval_b = records(args.run_a, TOPIC_EVAL), records(args.run_b, TOPIC_EVAL)
+    except RunLogError as error:
+        print(f"compare_runs: {error}", file=sys.stderr)
+        return 2
+    common = sorted(set(a) & set(b))
+    if not common:
+        print(f"compare_runs: {args.run_a} and {args.run_b} have no iteration in common", file=sys.stderr)
+        return 2
+    print(f"{len(common)} common iterations ({len(a)} in A, {len(b)} in B)")
+    difference = first_difference(a, b)
+    if difference is None:
+        print("bit-identical: every logged value but the timings is equal at every common iteration")
+    else:
+        print(f"first difference: iteration {difference[0]}, {difference[1]}")
+    print(f"\n{'iteration':>9} {'env steps':>10} {args.metric + ' A':>22} {args.metric + ' B':>22}")
+    for iteration in common[:: args.every] + ([common[-1]] if (len(common) - 1) % args.every else []):
+        print(
+            f"{iteration:>9} {fmt(a[iteration].get(M.ENV_STEPS)):>10} "
+            f"{fmt(a[iteration].get(args.metric)):>22} {fmt(b[iteration].get(args.metric)):>22}"
+        )
+    shared_evals = sorted(set(eval_a) & set(eval_b))
+    if shared_evals:
+        print(f"\n{'iteration':>9} {'eval return A':>14} {'eval return B':>14}")
+        for iteration in shared_evals:
+            print(
+                f"{iteration:>9} {fmt(eval_a[iteration].get(M.EVAL_RETURN)):>14} "
+                f"{fmt(eval_b[iteration].get(M.EVAL_RETURN)):>14}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
