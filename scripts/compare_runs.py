@@ -5,8 +5,8 @@
 For a change meant only for speed (issue 12): train the same config and seed with the old code
 (PYTHONPATH=<old checkout> madpo train ... --run-dir A) and the new (--run-dir B), then compare. It prints
 the first iteration at which any logged training metric differs (timings aside), the chosen metric of both
-runs side by side, and both runs' evaluation returns. Exit status 0 whichever way they fall; 2 when a run
-log cannot be read or the runs have no iterations in common.
+runs side by side (its mean over windows of --every iterations), and both runs' evaluation returns. Exit
+status 0 whichever way they fall; 2 when a run log cannot be read or the runs have no iterations in common.
 """
 
 from __future__ import annotations
@@ -46,6 +46,11 @@ def first_difference(a: dict[int, dict], b: dict[int, dict]) -> tuple[int, str] 
     return None
 
 
+def window_mean(runs: dict[int, dict], window: list[int], metric: str) -> float | None:
+    values = [runs[i][metric] for i in window if isinstance(runs[i].get(metric), int | float)]
+    return sum(values) / len(values) if values else None
+
+
 def fmt(value: Any) -> str:
     return "-" if value is None else f"{value:.6g}" if isinstance(value, float) else str(value)
 
@@ -55,7 +60,9 @@ def main() -> int:
     parser.add_argument("run_a", type=Path)
     parser.add_argument("run_b", type=Path)
     parser.add_argument("--metric", default=M.EPISODE_RETURN, help="iteration metric to print side by side")
-    parser.add_argument("--every", type=int, default=5, help="print every n-th common iteration")
+    parser.add_argument(
+        "--every", type=int, default=5, help="iterations per window of the side-by-side table"
+    )
     args = parser.parse_args()
     if args.every < 1:
         parser.error(f"--every must be >= 1, got {args.every}")
@@ -75,11 +82,14 @@ def main() -> int:
         print("bit-identical: every logged value but the timings is equal at every common iteration")
     else:
         print(f"first difference: iteration {difference[0]}, {difference[1]}")
-    print(f"\n{'iteration':>9} {'env steps':>10} {args.metric + ' A':>22} {args.metric + ' B':>22}")
-    for iteration in common[:: args.every] + ([common[-1]] if (len(common) - 1) % args.every else []):
+    # windows of --every iterations: the metric's mean over the window's iterations that logged it (an
+    # iteration ends no episode when every episode is longer than the rollout, e.g. HalfCheetah's 1000)
+    print(f"\n{'iterations':>10} {'env steps':>10} {args.metric + ' A':>22} {args.metric + ' B':>22}")
+    for start in range(0, len(common), args.every):
+        window = common[start : start + args.every]
         print(
-            f"{iteration:>9} {fmt(a[iteration].get(M.ENV_STEPS)):>10} "
-            f"{fmt(a[iteration].get(args.metric)):>22} {fmt(b[iteration].get(args.metric)):>22}"
+            f"{window[0]:>4}-{window[-1]:<5} {fmt(a[window[-1]].get(M.ENV_STEPS)):>10} "
+            f"{fmt(window_mean(a, window, args.metric)):>22} {fmt(window_mean(b, window, args.metric)):>22}"
         )
     shared_evals = sorted(set(eval_a) & set(eval_b))
     if shared_evals:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -28,12 +29,8 @@ def test_identical_runs_are_called_bit_identical_and_different_ones_are_located(
     assert out.returncode == 0, out.stderr
     assert "4 common iterations (6 in A, 4 in B)" in out.stdout
     assert "first difference: iteration 0," in out.stdout and "bit-identical" not in out.stdout
-    rows = [
-        line.split()[0]
-        for line in out.stdout.splitlines()
-        if line.startswith(" ") and line.split()[0].isdigit()
-    ]
-    assert rows[:3] == ["0", "2", "3"]  # every 2nd common iteration and the last one
+    rows = re.findall(r"^\s*(\d+-\d+)\s", out.stdout, flags=re.MULTILINE)
+    assert rows == ["0-1", "2-3"]  # windows of 2 common iterations
 
 
 def test_a_missing_run_log_is_a_one_line_error(tmp_path: Path) -> None:
