@@ -16,4 +16,12 @@ for f in fig2_task_curves.png table_final_returns.md table_final_returns.csv tab
          table_aggregates.csv table5_throughput.md table5_throughput.csv; do
   [[ -f reports/validation/$f ]] && cp "reports/validation/$f" "$OUT/$f"
 done
+# the same comparison on training returns (a run's final score: its mean training return over the last 10 % of
+# its steps, less noisy than one evaluation of 20 episodes), copied under names of their own
+"$MADPO" report validation --name validation_train --metric train --reference "HARL HAPPO=$REFERENCE" "$@"
+for f in fig2_task_curves table_final_returns; do
+  for ext in png md csv; do
+    [[ -f reports/validation_train/$f.$ext ]] && cp "reports/validation_train/$f.$ext" "$OUT/${f}_train.$ext"
+  done
+done
 echo "validation_docs: copied the report's figure and tables into $OUT/"
