@@ -12,7 +12,6 @@ status 0 whichever way they fall; 2 when a run log cannot be read or the runs ha
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -25,23 +24,22 @@ from madpo.sink import TOPIC_EVAL, TOPIC_ITERATION
 TIMING = {M.WALL_TIME, M.CPU_TIME, M.STEPS_PER_S, M.ROLLOUT_TIME, M.UPDATE_TIME, M.EVAL_TIME}
 
 
-def records(run_dir: Path, topic: str) -> dict[int, dict[str, Any]]:
-    """The run's records of `topic` by iteration (a resumed run's repeated iteration: the last wins)."""
-    log = read_run(run_dir / "run.mcap", topics=[topic])
-    return {int(r[M.ITERATION]): r for r in log.records.get(topic, [])}
-
-
-def same(a: Any, b: Any) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    return a == b
+def records(run_dir: Path) -> tuple[dict[int, dict[str, Any]], dict[int, dict[str, Any]]]:
+    """The run's iteration and evaluation records by iteration, from one read of its log (a resumed run's
+    repeated iteration: the last wins)."""
+    log = read_run(run_dir / "run.mcap", topics=[TOPIC_ITERATION, TOPIC_EVAL])
+    return tuple(
+        {int(r[M.ITERATION]): r for r in log.records.get(topic, [])}
+        for topic in (TOPIC_ITERATION, TOPIC_EVAL)
+    )
 
 
 def first_difference(a: dict[int, dict], b: dict[int, dict]) -> tuple[int, str] | None:
-    """(iteration, metric) of the first logged value, timings aside, that differs between the runs."""
+    """(iteration, metric) of the first logged value, timings aside, that differs between the runs (logs
+    hold no nan: the writer stores non-finite values as null, so plain equality is exact)."""
     for iteration in sorted(set(a) & set(b)):
         for key in sorted((set(a[iteration]) | set(b[iteration])) - TIMING):
-            if not same(a[iteration].get(key), b[iteration].get(key)):
+            if a[iteration].get(key) != b[iteration].get(key):
                 return iteration, key
     return None
 
@@ -67,8 +65,7 @@ def main() -> int:
     if args.every < 1:
         parser.error(f"--every must be >= 1, got {args.every}")
     try:
-        a, b = records(args.run_a, TOPIC_ITERATION), records(args.run_b, TOPIC_ITERATION)
-        eval_a, eval_b = records(args.run_a, TOPIC_EVAL), records(args.run_b, TOPIC_EVAL)
+        (a, eval_a), (b, eval_b) = records(args.run_a), records(args.run_b)
     except RunLogError as error:
         print(f"compare_runs: {error}", file=sys.stderr)
         return 2
