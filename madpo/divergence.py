@@ -42,6 +42,14 @@ How it is computed, and why:
   do not change while an agent is optimised (without it, a fixed side with no gradient has its term
   computed once per call). At MADPO's sizes (n = 128) the cost is mostly per-op overhead, so the node
   keeps its op count small (make bench-divergence compares it with autograd through `eq11_reference`).
+- When every action pair is close against sigma (|a_i - b_j|^2 / 2 sigma^2 <= 1e-2: the paper's sigmas
+  of 500-2000 always, sigma >= 15 for actions in [-1, 1]) and the actions are one-dimensional (every
+  agent of HalfCheetah-6x1, Walker2d-6x1, Humanoid-17x1), no action kernel is built: expm1 is replaced
+  by its Taylor polynomial (relative truncation error < 1e-10) and each weighted kernel mean becomes a
+  contraction of power sums sum_j w_ij b_j^m, one matrix product per weight matrix. The fixed sides'
+  power sums are cached with their own term, so a gradient step costs two products with pi's own
+  weights instead of three [n, n] kernels (at n = 1000, 2.4 ms instead of 22 ms per step here). It
+  equals the kernel form to 1e-8 (tests/test_divergence.py).
 - When sigma is large against the spread of the states (the paper's sigma = 1e3 on raw MaMuJoCo
   states of norm ~12), every state weight is uniform: the estimate compares the action marginals,
   and for policies with actions of size ~1 it is of order (action difference)^2 / sigma^2 ~ 1e-9.
@@ -52,6 +60,7 @@ incentives), and the subsampling helper that picks the samples entering an estim
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from collections.abc import Sequence
@@ -64,6 +73,14 @@ from torch import Tensor
 # near -1 keeps ~1e-8 absolute precision); those rare terms are redone in float64 log space.
 _LINEAR_FLOOR = 1e-4
 _LOG_LINEAR_FLOOR = math.log(_LINEAR_FLOOR)
+# The kernel series: when every pair's exponent u = |a_i - b_j|^2 / 2 sigma^2 is at most
+# _SERIES_MAX_EXPONENT (the paper's sigma >= 500 always; sigma >= 15 for actions in [-1, 1]),
+# expm1(-u) is its Taylor polynomial of _SERIES_ORDER terms, with a relative truncation error below
+# u^4 / 120 < 1e-10. For one-dimensional actions sum_ij w_ij poly(u_ij) then expands into power sums
+# Q_m(i) = sum_j w_ij (-b_j)^m, one matrix product per weight matrix, and no [n, m] matrix is built on
+# a gradient step (the fixed sides' power sums are cached with their own term).
+_SERIES_ORDER = 4
+_SERIES_MAX_EXPONENT = 1e-2
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -110,6 +127,9 @@ class StateGrams(NamedTuple):
     weight_qp: Tensor  # [n, m]: the transpose of S^qp_ji / (sum_i S^q_ji sum_i S^qp_ji), normalised
     fixed_actions: Tensor | None = None  # pi-bar's actions, when its own term was cached
     log_fixed_term: Tensor | None = None  # log M_qq for those actions (a 0-dim tensor)
+    # the kernel series' power sums of weight_pq and weight_qp for those actions, where the series
+    # applies to them (see _SERIES_ORDER)
+    fixed_power_sums: tuple[Tensor, Tensor] | None = None
 
 
 def state_grams(
@@ -165,9 +185,61 @@ def with_fixed_term(grams: StateGrams, actions_q: Tensor) -> StateGrams:
     _check_points("actions_q", actions_q, rows=grams.weight_qq.shape[0])
     if actions_q.requires_grad:
         raise ValueError("actions_q requires grad: only a fixed policy's term can be cached")
+    scale = 0.5 / grams.sigma**2
     with torch.no_grad():
-        (log_fixed,) = _LogKernelMeans.apply(actions_q, actions_q, 0.5 / grams.sigma**2, grams.weight_qq)
+        if _series_applies(scale, actions_q):
+            powers = _powers(actions_q)
+            value_rows = _series_coefficients(scale)[0].T @ powers
+            log_qq = math.log1p(float((value_rows * _power_sums(grams.weight_qq, actions_q)).sum()))
+            log_fixed = torch.tensor(log_qq, dtype=actions_q.dtype)
+            sums = (_power_sums(grams.weight_pq, actions_q), _power_sums(grams.weight_qp, actions_q))
+            return grams._replace(fixed_actions=actions_q, log_fixed_term=log_fixed, fixed_power_sums=sums)
+        (log_fixed,) = _LogKernelMeans.apply(actions_q, actions_q, scale, grams.weight_qq)
     return grams._replace(fixed_actions=actions_q, log_fixed_term=log_fixed)
+
+
+def _series_applies(scale: float, *points: Tensor) -> bool:
+    """Whether the kernel series is accurate for every pair of these one-dimensional point sets."""
+    if any(p.shape[1] != 1 for p in points):
+        return False
+    low = min(float(p.detach().min()) for p in points)
+    high = max(float(p.detach().max()) for p in points)
+    return scale * (high - low) ** 2 <= _SERIES_MAX_EXPONENT  # False for nan: the exact path says so
+
+
+def _powers(x: Tensor) -> Tensor:
+    """[2 order + 1, n] float64: x^0 .. x^(2 order) of one-dimensional points x [n, 1], one row each."""
+    x = x.detach().to(torch.float64).reshape(1, -1)
+    return torch.cat([torch.ones_like(x), x.expand(2 * _SERIES_ORDER, -1).cumprod(0)])
+
+
+def _power_sums(weight: Tensor, b: Tensor) -> Tensor:
+    """[2 order + 1, n] float64: Q[m, i] = sum_j weight_ij (-b_j)^m, as one product in weight's dtype.
+
+    The powers are the rows of the product because MKL multiplies an [n, n] matrix by a few columns ten
+    times slower than a few rows by it (measured at n = 1000).
+    """
+    return (_powers(-b).to(weight.dtype) @ weight.T).to(torch.float64)
+
+
+@functools.lru_cache(maxsize=64)
+def _series_coefficients(scale: float) -> tuple[Tensor, Tensor]:
+    """C_value, C_grad [2 order + 1, 2 order + 1] float64 for a kernel width's scale = 1 / 2 sigma^2.
+
+    With delta = a_i - b_j, expm1(-scale delta^2) ~ sum_k (-scale)^k delta^(2k) / k! and delta^p =
+    sum_l binom(p, l) a_i^l (-b_j)^(p - l), so sum_j w_ij expm1(...) = sum_lm C_value[l, m] a_i^l Q[m, i]
+    and its derivative in a_i is sum_lm C_grad[l, m] a_i^l Q[m, i].
+    """
+    size = 2 * _SERIES_ORDER + 1
+    value = torch.zeros(size, size, dtype=torch.float64)
+    grad = torch.zeros(size, size, dtype=torch.float64)
+    for k in range(1, _SERIES_ORDER + 1):
+        c = (-scale) ** k / math.factorial(k)
+        for power in range(2 * k + 1):
+            value[power, 2 * k - power] += c * math.comb(2 * k, power)
+        for power in range(2 * k):
+            grad[power, 2 * k - 1 - power] += c * 2 * k * math.comb(2 * k - 1, power)
+    return value, grad
 
 
 # The keyword argument of conditional_cs_divergence shadows the function's name inside it.
@@ -260,7 +332,8 @@ class _CurrentSideTerms(torch.autograd.Function):
     fusing them saves. For each fixed side the cross weights of both cross terms, each divided by its
     M, meet one kernel matrix, so a few matrix-vector products give the gradient. The logs are taken in
     the samples' dtype, as the fixed term's (identical sample sets then give exactly 0), and combined in
-    float64. Estimates with a kernel mean below _LINEAR_FLOOR go through `_log_kernel_means` (float64
+    float64. Where the kernel series applies (`_SERIES_ORDER`), `by_series` computes it all from power
+    sums instead. Estimates with a kernel mean below _LINEAR_FLOOR go through `_log_kernel_means` (float64
     log space). Inputs: a, scale, the StateGrams and fixed logs (float or None) per side, then each
     side's actions b^k.
     """
@@ -274,6 +347,9 @@ class _CurrentSideTerms(torch.autograd.Function):
         log_fixed_per_side: tuple[float | None, ...],
         *fixed_actions: Tensor,
     ) -> Tensor | tuple[Tensor, ...]:
+        if not any(ctx.needs_input_grad[4:]) and _series_applies(scale, a, *fixed_actions):
+            sides = (grams_per_side, log_fixed_per_side, fixed_actions)
+            return _CurrentSideTerms.by_series(ctx, a, scale, *sides)
         need_a = ctx.needs_input_grad[0]
         weight_pp = grams_per_side[0].weight_pp
         weight_pp = weight_pp if weight_pp.dtype == a.dtype else weight_pp.to(a.dtype)
@@ -332,6 +408,47 @@ class _CurrentSideTerms(torch.autograd.Function):
         return values[0] if len(values) == 1 else tuple(values)  # a 1-tuple output costs autograd time
 
     @staticmethod
+    def by_series(
+        ctx,
+        a: Tensor,
+        scale: float,
+        grams_per_side: tuple[StateGrams, ...],
+        log_fixed_per_side: tuple[float | None, ...],
+        fixed_actions: tuple[Tensor, ...],
+    ) -> Tensor | tuple[Tensor, ...]:
+        """The forward pass with the kernel series (one-dimensional actions, fixed sides without a gradient).
+
+        Each M - 1 and its gradient in a are contractions of the power sums with the coefficient rows of
+        pi's actions: one product of pi's own weights both ways per call, and the fixed sides' power sums
+        from their cache. Sums and logs in float64.
+        """
+        need_a = ctx.needs_input_grad[0]
+        value_coef, grad_coef = _series_coefficients(scale)
+        powers = _powers(a)
+        value_rows, grad_rows = value_coef.T @ powers, grad_coef.T @ powers
+        weight_pp = grams_per_side[0].weight_pp
+        own = _power_sums(weight_pp, a)
+        log_pp = math.log1p(float((value_rows * own).sum()))
+        if need_a:  # a_i is a row and a column of its own kernel
+            own_grad = (grad_rows * (own + _power_sums(weight_pp.T, a))).sum(0).mul_(math.exp(-log_pp))
+        values, ctx.grad_a, ctx.grad_b = [], [], []
+        for grams, log_fixed, b in zip(grams_per_side, log_fixed_per_side, fixed_actions, strict=True):
+            sums = grams.fixed_power_sums
+            if sums is None:
+                sums = (_power_sums(grams.weight_pq, b), _power_sums(grams.weight_qp, b))
+            log_pq = math.log1p(float((value_rows * sums[0]).sum()))
+            log_qp = math.log1p(float((value_rows * sums[1]).sum()))
+            fixed = 0.0 if log_fixed is None else log_fixed
+            values.append(torch.tensor(log_pp - log_pq - log_qp + fixed, dtype=a.dtype))
+            grad_a = None
+            if need_a:
+                cross = torch.add(sums[0], sums[1], alpha=math.exp(log_pq - log_qp)).mul_(grad_rows)
+                grad_a = own_grad.sub(cross.sum(0), alpha=math.exp(-log_pq)).to(a.dtype).reshape(-1, 1)
+            ctx.grad_a.append(grad_a)
+            ctx.grad_b.append(None)
+        return values[0] if len(values) == 1 else tuple(values)
+
+    @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, *grad_values: Tensor) -> tuple[Tensor | None, ...]:
         terms = [g * d for g, d in zip(grad_values, ctx.grad_a, strict=True) if d is not None]
@@ -383,7 +500,8 @@ def conditional_cs_divergence(
     (reparameterised samples of pi at stored states); q = the fixed policy pi-bar: states_q [m, ds],
     actions_q [m, da]. `state_grams` = `state_grams(states_p, states_q, sigma)`, computed once per
     iteration and passed on every gradient step; without it the state side is computed here.
-    The estimate is symmetric in p and q and exactly 0 for identical sample sets.
+    The estimate is symmetric in p and q and 0 for identical sample sets (exactly, or to float rounding
+    of its terms where the kernel series applies).
     """
     return conditional_cs_divergences(states_p, actions_p, [(states_q, actions_q, state_grams)], sigma)[0]
 

@@ -14,6 +14,7 @@ from gaussian_closed_forms import (
     smoothed_gaussian_cs_divergence,
 )
 
+from madpo import divergence
 from madpo.divergence import (
     conditional_cs_divergence,
     conditional_cs_divergences,
@@ -227,11 +228,17 @@ def test_gaussian_cs_closed_form_matches_numerical_integration():
 # --- properties ------------------------------------------------------------------------------------
 
 
-def test_identical_sample_sets_give_exactly_zero():
+def test_identical_sample_sets_give_zero():
+    # Exactly 0 where the kernels are built. With the kernel series (sigma = 1e3) pi-bar's cross weights
+    # are contracted in another order than pi's own, so float32 leaves ~1e-14 of terms of size ~1e-6;
+    # two different sample sets give ~1e-9 there (test_kernel_series_is_the_exact_estimate).
     sp, ap, _, _ = random_sets(80, 80, 17, 1, seed=5, dtype=torch.float32)
-    for sigma in (0.05, 1.0, 1e3):
+    for sigma in (0.05, 1.0):
         assert conditional_cs_divergence(sp, ap, sp, ap, sigma).item() == 0.0
         assert conditional_cs_divergence(sp, ap, sp.clone(), ap.clone(), sigma).item() == 0.0
+    assert divergence._series_applies(0.5 / 1e3**2, ap)
+    assert abs(conditional_cs_divergence(sp, ap, sp, ap, 1e3).item()) < 1e-12
+    assert abs(conditional_cs_divergence(sp, ap, sp.clone(), ap.clone(), 1e3).item()) < 1e-12
 
 
 def test_same_policy_gives_zero_up_to_sampling_noise():
@@ -342,6 +349,59 @@ def test_precomputed_state_grams_give_the_same_value_and_gradient():
         torch.testing.assert_close(value, results[0][0], rtol=1e-6, atol=0)
         torch.testing.assert_close(grad, results[0][1], rtol=1e-5, atol=1e-12)
     assert results[0][1].abs().sum() > 0
+
+
+def _mutual_divergence(sigma, dtype=F64):
+    """MADPO's two terms for one agent at sigma: against a preceding agent at the same states (fixed
+    term cached by state_grams) and against a previous iteration's samples (cached by with_fixed_term);
+    actions fill [-1, 1], so at sigma = 15 the exponents reach the series' limit. Values and gradient."""
+    gen = torch.Generator().manual_seed(12)
+    states, previous_states = torch.randn(90, 17, generator=gen), torch.randn(70, 17, generator=gen) + 0.3
+    states, previous_states = states.to(dtype), previous_states.to(dtype)
+    current = (torch.rand(90, 1, generator=gen) * 2 - 1).to(dtype).requires_grad_(True)
+    preceding = (torch.rand(90, 1, generator=gen) * 2 - 1).to(dtype)
+    previous = (torch.rand(70, 1, generator=gen) * 1.8 - 0.8).to(dtype)
+    inter = state_grams(states, states, sigma, actions_q=preceding)
+    intra = with_fixed_term(state_grams(states, previous_states, sigma), previous)
+    values = conditional_cs_divergences(
+        states, current, [(states, preceding, inter), (previous_states, previous, intra)], sigma
+    )
+    (grad,) = torch.autograd.grad(0.3 * values[0] + 0.7 * values[1], current)
+    return torch.stack(values).detach(), grad, (states, current, preceding, previous_states, previous)
+
+
+@pytest.mark.parametrize("sigma", [15.0, 30.0, 1e3])
+def test_kernel_series_is_the_exact_estimate(sigma, monkeypatch):
+    values, grad, (states, current, preceding, previous_states, previous) = _mutual_divergence(sigma)
+    assert divergence._series_applies(0.5 / sigma**2, current, preceding, previous)
+    if sigma < 100:  # where the literal form keeps its own float64 digits
+        expected = [
+            eq11_reference(states, current, states, preceding, sigma),
+            eq11_reference(states, current, previous_states, previous, sigma),
+        ]
+        torch.testing.assert_close(values, torch.stack(expected).detach(), rtol=1e-8, atol=0)
+    monkeypatch.setattr(divergence, "_SERIES_MAX_EXPONENT", 0.0)  # every kernel built, as below sigma 15
+    exact_values, exact_grad, _ = _mutual_divergence(sigma)
+    torch.testing.assert_close(values, exact_values, rtol=1e-8, atol=0)
+    torch.testing.assert_close(grad, exact_grad, rtol=1e-8, atol=0)
+    assert values.min() > 0 and grad.abs().max() > 0
+
+
+def test_kernel_series_keeps_float32_precision():
+    values, grad, _ = _mutual_divergence(30.0, torch.float32)
+    exact_values, exact_grad, _ = _mutual_divergence(30.0)
+    torch.testing.assert_close(values.double(), exact_values, rtol=1e-3, atol=0)
+    tolerance = 1e-3 * exact_grad.abs().max().item()
+    torch.testing.assert_close(grad.double(), exact_grad, rtol=1e-3, atol=tolerance)
+
+
+def test_kernel_series_applies_only_where_it_is_accurate():
+    box = torch.tensor([[-1.0], [1.0], [0.2]])
+    assert divergence._series_applies(0.5 / 15.0**2, box)  # |a - b|^2 / 2 sigma^2 <= 4 / 450
+    assert not divergence._series_applies(0.5 / 14.0**2, box)  # 4 / 392 > 1e-2
+    assert not divergence._series_applies(0.5 / 15.0**2, box, box * 1.2)  # the pairs across both sets
+    assert not divergence._series_applies(0.5 / 1e3**2, torch.zeros(3, 2))  # one-dimensional actions only
+    assert not divergence._series_applies(0.5 / 1e3**2, torch.tensor([[0.0], [math.nan]]))
 
 
 def test_shared_states_can_be_passed_once():

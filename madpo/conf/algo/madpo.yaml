@@ -9,8 +9,9 @@ incentive: cs          # cs (conditional Cauchy-Schwarz, default) | kl | entropy
 lam: ???               # weight of the inter-agent term; 1 - lam weights the intra-agent term
 sigma: ???             # Gaussian kernel width; the terms are scaled by lam/sigma and (1-lam)/sigma
 # Samples drawn from the 4000-sample batch, once per iteration, for every Gram-matrix estimate. The
-# estimator costs ~n^2 per gradient step: 128 keeps MADPO near HAPPO's wall time (make bench-train
-# prints the cost at 256 and 1000 too); the paper does not say how many it used.
+# estimator costs ~n^2 per gradient step (at sigma >= 15 with one-dimensional actions a few n^2 products,
+# below that three n^2 kernels): 128 keeps MADPO near HAPPO's wall time (make bench-train prints the cost
+# at 256 and 1000 too); the paper does not say how many it used.
 divergence_samples: 128
 # executed: the action kernels compare actions clamped to the action box (what the robot executes), which
 # bounds the objective; raw: the sampled actions as they are, whose objective has no maximum (at a small
