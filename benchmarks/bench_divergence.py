@@ -15,7 +15,9 @@ give the mean bias against the full-batch value, the standard deviation, and the
 subsample's gradient (with respect to pi's actions) and the full-batch gradient at the same samples,
 all averaged over the 6 agents. The cost part times, side by side on the same samples, the state side
 (StateGrams: once per iteration and pairing, shared by all agents), one gradient step with it
-precomputed (forward + backward, as MADPO calls it), and the literal Eq. 11 with autograd.
+precomputed (forward + backward, as MADPO calls it), the same step with every action kernel built
+(the form below sigma 15, where the kernel series does not apply), and the literal Eq. 11 with
+autograd, at sigma 10 (kernels either way) and at the paper's 1000 (the series).
 
 Sizes: 250, 500, 1000, 2000 and the configured algo.divergence_samples (madpo/conf/algo/madpo.yaml).
 Run: make bench-divergence  (writes results/bench/divergence.json)
@@ -27,12 +29,14 @@ import argparse
 import json
 import statistics
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from madpo import divergence
 from madpo.config import compose_config
 from madpo.divergence import conditional_cs_divergence, eq11_reference, state_grams, subsample_indices
 
@@ -179,19 +183,38 @@ def best_times(fns: list, reps: int) -> list[float]:
     return best
 
 
+@contextmanager
+def kernels_built():
+    """Every estimate in its kernel form (the kernel series off), to time it beside the series."""
+    saved = divergence._SERIES_MAX_EXPONENT
+    divergence._SERIES_MAX_EXPONENT = 0.0
+    try:
+        yield
+    finally:
+        divergence._SERIES_MAX_EXPONENT = saved
+
+
 def time_one_size(sp, ap, sq, aq, sigma: float, reps: int) -> list[float]:
-    """Best seconds for StateGrams, a gradient step with them, and a gradient step of the literal Eq. 11."""
+    """Best seconds for StateGrams, a gradient step with them, the same step with every kernel built (as
+    below the series' sigma), and a gradient step of the literal Eq. 11."""
     grams = state_grams(sp, sq, sigma, actions_q=aq)
+    with kernels_built():
+        kernel_grams = state_grams(sp, sq, sigma, actions_q=aq)
 
     def step() -> None:
         actions = ap.clone().requires_grad_(True)
         conditional_cs_divergence(sp, actions, sq, aq, sigma, state_grams=grams).backward()
 
+    def kernel_step() -> None:
+        actions = ap.clone().requires_grad_(True)
+        with kernels_built():
+            conditional_cs_divergence(sp, actions, sq, aq, sigma, state_grams=kernel_grams).backward()
+
     def reference() -> None:
         actions = ap.clone().requires_grad_(True)
         eq11_reference(sp, actions, sq, aq, sigma).backward()
 
-    return best_times([lambda: state_grams(sp, sq, sigma, actions_q=aq), step, reference], reps)
+    return best_times([lambda: state_grams(sp, sq, sigma, actions_q=aq), step, kernel_step, reference], reps)
 
 
 def measure_cost(data: dict, sizes: list[int], sigma: float, reps: int, seed: int) -> list[dict]:
@@ -201,7 +224,7 @@ def measure_cost(data: dict, sizes: list[int], sigma: float, reps: int, seed: in
     for n in sizes:
         idx_p, idx_q = subsample_indices(batch, n, gen), subsample_indices(batch, n, gen)
         ap, aq = data["intra"][0][0][idx_p], data["intra"][0][1][idx_q]
-        grams_s, step_s, reference_s = time_one_size(
+        grams_s, step_s, kernel_step_s, reference_s = time_one_size(
             data["states_p"][idx_p], ap, data["states_q"][idx_q], aq, sigma, reps
         )
         rows.append(
@@ -210,6 +233,8 @@ def measure_cost(data: dict, sizes: list[int], sigma: float, reps: int, seed: in
                 "sigma": sigma,
                 "ms_state_grams": 1e3 * grams_s,
                 "ms_per_estimate": 1e3 * step_s,
+                "ms_per_estimate_kernels": 1e3 * kernel_step_s,
+                "kernels_over_estimate": kernel_step_s / step_s,
                 "ms_per_estimate_eq11_reference": 1e3 * reference_s,
                 "speedup_vs_reference": reference_s / step_s,
                 "ms_per_iteration": 1e3 * (ESTIMATES_PER_ITERATION * step_s + GRAMS_PER_ITERATION * grams_s),
@@ -225,8 +250,8 @@ BIAS_HEADER = (
     f"{'std':>9} {'std/D':>7} {'grad cos':>8}"
 )
 COST_HEADER = (
-    f"{'n':>5} {'ms grams':>9} {'ms/step':>8} {'ms Eq.11':>9} {'speedup':>8} {'ms/iter':>8} "
-    f"{'Eq.11 ms/iter':>13}"
+    f"{'sigma':>6} {'n':>5} {'ms grams':>9} {'ms/step':>8} {'kernels':>8} {'(ratio)':>8} {'ms Eq.11':>9} "
+    f"{'speedup':>8} {'ms/iter':>8} {'Eq.11 ms/iter':>13}"
 )
 
 
@@ -241,7 +266,8 @@ def print_bias_row(row: dict) -> None:
 
 def print_cost_row(row: dict) -> None:
     print(
-        f"{row['n']:>5} {row['ms_state_grams']:>9.1f} {row['ms_per_estimate']:>8.2f} "
+        f"{row['sigma']:>6g} {row['n']:>5} {row['ms_state_grams']:>9.1f} {row['ms_per_estimate']:>8.2f} "
+        f"{row['ms_per_estimate_kernels']:>8.2f} {row['kernels_over_estimate']:>7.1f}x "
         f"{row['ms_per_estimate_eq11_reference']:>9.2f} {row['speedup_vs_reference']:>7.1f}x "
         f"{row['ms_per_iteration']:>8.0f} {row['ms_per_iteration_eq11_reference']:>13.0f}",
         flush=True,
@@ -281,13 +307,19 @@ def main() -> None:
     print(
         f"\nCost, 1 thread, best of {args.timing_reps}: StateGrams, one gradient step with them, the literal"
     )
-    print("Eq. 11 (autograd); ms/iter = MADPO per iteration at the paper's settings")
+    print("Eq. 11 (autograd), and the step with every action kernel built ('kernels': the form below")
+    print("sigma 15; at the paper's sigma the estimator uses the kernel series, madpo/divergence.py);")
+    print("ms/iter = MADPO per iteration at the paper's settings")
     print(
         f"({ESTIMATES_PER_ITERATION} steps + {GRAMS_PER_ITERATION} StateGrams; "
         f"the literal form: {ESTIMATES_PER_ITERATION} steps)"
     )
     print(COST_HEADER)
-    cost_rows = measure_cost(data, args.sizes, 10.0, args.timing_reps, args.seed)
+    cost_rows = [
+        row
+        for sigma in (10.0, 1000.0)
+        for row in measure_cost(data, args.sizes, sigma, args.timing_reps, args.seed)
+    ]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
     args.out.write_text(

@@ -7,6 +7,7 @@ import copy
 import pytest
 import torch
 
+from madpo import metrics as M
 from madpo.algos import make_algorithm
 from madpo.config import compose_config
 from madpo.data import Batch, EnvSpec
@@ -61,6 +62,16 @@ def test_factor_is_the_product_of_the_preceding_agents_ratios(monkeypatch: pytes
     for _, weights, expected in seen[1:]:
         assert not torch.allclose(expected, torch.ones_like(expected))  # the preceding updates moved it
         torch.testing.assert_close(weights, expected * adv, rtol=1e-5, atol=1e-6)
+
+
+def test_the_policy_step_hands_on_the_updated_policys_log_probs() -> None:
+    # the factor of the next agent is built from them instead of a second forward pass: the same numbers
+    algo = make("happo")
+    batch = random_batch()
+    step = algo.update_actor(1, batch.obs[1], batch.actions[1], batch.old_log_probs[1], batch.advantages)
+    with torch.no_grad():
+        assert torch.equal(step.log_probs, algo.actors[1].log_prob(batch.obs[1], batch.actions[1]))
+    assert step.stats[M.KL_OLD] > 0
 
 
 def test_random_order_is_fresh_each_iteration_and_fixed_orders_follow_the_env() -> None:

@@ -121,7 +121,9 @@ def test_step_respects_the_kl_threshold_and_improves_the_surrogate(delta: float)
     with torch.no_grad():
         old_mean, old_log_std = actor(obs), actor.log_std.clone()
     before = surrogate(actor, obs, actions, old_log_probs, weights)
-    stats = algo.update_actor(0, obs, actions, old_log_probs, weights)
+    stats, log_probs = algo.update_actor(0, obs, actions, old_log_probs, weights)
+    with torch.no_grad():  # the step hands on the updated policy's log-probs: the same forward pass
+        assert torch.equal(log_probs, actor.log_prob(obs, actions))
     with torch.no_grad():
         kl = float(gaussian_kl(old_mean, old_log_std, actor(obs), actor.log_std).mean())
     assert stats[TRUST_ACCEPTED] == 1.0
@@ -136,8 +138,10 @@ def test_no_improving_step_keeps_the_old_parameters() -> None:
     actor = algo.actors[1]
     obs, actions, old_log_probs, _ = on_policy_agent_batch(algo, agent=1)
     before = [p.clone() for p in actor.parameters()]
-    stats = algo.update_actor(1, obs, actions, old_log_probs, torch.zeros(obs.shape[0]))
+    stats, log_probs = algo.update_actor(1, obs, actions, old_log_probs, torch.zeros(obs.shape[0]))
     assert stats[TRUST_ACCEPTED] == 0.0 and stats[TRUST_KL] == 0.0
+    with torch.no_grad():
+        assert torch.equal(log_probs, actor.log_prob(obs, actions))
     assert all(torch.equal(p, q) for p, q in zip(before, actor.parameters(), strict=True))
 
 

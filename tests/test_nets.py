@@ -146,7 +146,7 @@ def test_hatrpo_trust_region_step_covers_the_layer_norm_parameters() -> None:
     norms_before = [m.weight.detach().clone() for m in actor.mean_net if isinstance(m, torch.nn.LayerNorm)]
     with torch.no_grad():
         old_mean, old_log_std = actor(obs), actor.log_std.clone()
-    stats = algo.update_actor(0, obs, actions, old_log_probs, weights)
+    stats = algo.update_actor(0, obs, actions, old_log_probs, weights).stats
     assert stats[TRUST_ACCEPTED] == 1.0
     with torch.no_grad():
         kl = float(gaussian_kl(old_mean, old_log_std, actor(obs), actor.log_std).mean())

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from types import SimpleNamespace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -152,6 +152,15 @@ class ExtraTerm:
         return gradients(self.actor, value)
 
 
+class ActorStep(NamedTuple):
+    """What one agent's policy step leaves: its diagnostics, and the log-probabilities of the batch's actions
+    under the updated policy (no gradient; the sequential scheme folds them into the next agent's factor,
+    so the step's closing forward pass is not run twice)."""
+
+    stats: dict[str, float]
+    log_probs: Tensor
+
+
 class Algorithm:
     """Base of every on-policy CTDE algorithm: per-agent Gaussian actors, one V critic on the global state."""
 
@@ -211,7 +220,7 @@ class Algorithm:
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
         extra: ExtraTerm | None = None,
-    ) -> dict[str, float]:
+    ) -> ActorStep:
         """One agent's policy step; here PPO epochs maximising E[min(r w, clip(r) w)] + entropy bonus + extra.
 
         `weights` is the advantage, times HAPPO's factor M for sequential algorithms (Eq. 1-2).
@@ -261,8 +270,9 @@ class Algorithm:
                     }
                 )
         with torch.no_grad():
-            stats.add({M.KL_OLD: sample_kl(actor.log_prob(obs, actions), old_log_probs).item()})
-        return stats.means()
+            new_log_probs = actor.log_prob(obs, actions)
+            stats.add({M.KL_OLD: sample_kl(new_log_probs, old_log_probs).item()})
+        return ActorStep(stats.means(), new_log_probs)
 
     def update_critic(self, batch: Batch) -> dict[str, float]:
         """Clipped Huber value loss on normalised returns (HARL), after updating the normaliser once."""

@@ -27,7 +27,7 @@ from torch import Tensor
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from madpo import metrics as M
-from madpo.algos.base import ExtraTerm, check_finite, register, sample_kl
+from madpo.algos.base import ActorStep, ExtraTerm, check_finite, register, sample_kl
 from madpo.algos.happo import HAPPO
 from madpo.divergence import gaussian_kl
 from madpo.nets import GaussianActor, MeanTangents, gaussian_log_prob
@@ -104,7 +104,7 @@ class HATRPO(HAPPO):
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
         extra: ExtraTerm | None = None,
-    ) -> dict[str, float]:
+    ) -> ActorStep:
         """HAPPO's per-agent step, here one KL-constrained trust-region step on `weights` = M x advantage.
 
         HAPPO passes no ratio scale, clip or extra term; a trust region has no use for them.
@@ -156,7 +156,7 @@ class HATRPO(HAPPO):
                 kl_new, new_log_probs = 0.0, actor.log_prob(obs, actions)
             assert new_log_probs is not None
             loss = -(torch.exp(new_log_probs - old_log_probs) * weights).mean()
-            return {
+            stats = {
                 M.LOSS_POLICY: loss.item(),
                 M.ENTROPY: actor.entropy().item(),
                 M.GRAD_NORM_ACTOR: grad_norm.item(),
@@ -164,3 +164,4 @@ class HATRPO(HAPPO):
                 TRUST_KL: kl_new,
                 TRUST_ACCEPTED: accepted,
             }
+            return ActorStep(stats, new_log_probs)

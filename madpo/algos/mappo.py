@@ -19,14 +19,13 @@ class MAPPO(Algorithm):
         n_agents, n = batch.old_log_probs.shape
         advantages = self.normalized_advantages(batch).repeat(n_agents)  # joint advantage for every agent
         stats = Stats()
-        stats.add(
-            self.update_actor(
-                0,
-                batch.obs.reshape(n_agents * n, -1),
-                batch.actions.reshape(n_agents * n, -1),
-                batch.old_log_probs.reshape(-1),
-                advantages,
-            )
+        step = self.update_actor(
+            0,
+            batch.obs.reshape(n_agents * n, -1),
+            batch.actions.reshape(n_agents * n, -1),
+            batch.old_log_probs.reshape(-1),
+            advantages,
         )
+        stats.add(step.stats)
         stats.add(self.update_critic(batch))
         return stats.means()

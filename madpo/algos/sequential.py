@@ -55,22 +55,21 @@ class Sequential(Algorithm):
             objective = self.agent_objective(batch, advantages, position, agent, preceding)
             extra = self.extra_term(context, batch, agent, preceding.agent)
             obs, actions, old_log_probs = batch.obs[agent], batch.actions[agent], batch.old_log_probs[agent]
-            stats.add(
-                self.update_actor(
-                    agent,
-                    obs,
-                    actions,
-                    old_log_probs,
-                    objective.weights,
-                    objective.ratio_scale,
-                    objective.clip,
-                    extra,
-                )
+            step = self.update_actor(
+                agent,
+                obs,
+                actions,
+                old_log_probs,
+                objective.weights,
+                objective.ratio_scale,
+                objective.clip,
+                extra,
             )
+            stats.add(step.stats)
             if position == len(order) - 1:
                 stats.add({M.FACTOR_MEAN: objective.factor.mean().item()})
             with torch.no_grad():  # this agent's updated ratio joins the preceding agents'
-                log_ratio = self.actors[agent].log_prob(obs, actions) - old_log_probs
+                log_ratio = step.log_probs - old_log_probs
                 preceding = Preceding(
                     preceding.factor * torch.exp(log_ratio), preceding.log_ratio + log_ratio, agent
                 )
