@@ -26,9 +26,11 @@ import json
 import os
 import statistics
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import torch
 from bench_env import RawReplay
 
 from madpo import metrics as M
@@ -89,6 +91,7 @@ def bench_scenario(
                 if replay is not None:
                     raw_cpu.append(raw)
         evaluation = time_evaluation(*runs["happo"][:3])
+        matmul_floor = update_matmul_floor(runs["happo"][0], runs["happo"][2])
     finally:
         for _, venv, _, _, _ in runs.values():
             venv.close()
@@ -119,6 +122,11 @@ def bench_scenario(
     # the same env steps, so the ratio of rates is the ratio of CPU times
     out["happo"]["raw_physics_cpu_s"] = statistics.median(raw_cpu)
     out["happo"]["trainer_over_raw"] = statistics.median(raw_cpu) / out["happo"]["iteration_cpu_s"]
+    # no implementation of this update can beat the matrix products it must compute
+    out["happo"]["update_matmul_floor_s"] = matmul_floor
+    out["happo"]["trainer_over_raw_ceiling"] = statistics.median(raw_cpu) / (
+        statistics.median(raw_cpu) + matmul_floor
+    )
     if evaluation:
         # evaluation on vs off: an evaluation's time spread over the iterations between two of them
         per_iteration = evaluation["seconds"] / evaluation["interval"]
@@ -127,6 +135,57 @@ def bench_scenario(
             "iteration_wall_s"
         ]
     return out
+
+
+def update_matmul_floor(cfg, algo, reps: int = 5) -> float:
+    """Seconds that the matrix products of one HAPPO update take alone, each timed here at its shape.
+
+    Per gradient step of each agent's actor and of the critic (Linear layers of train.hidden): the
+    forward product of every layer, the weight-gradient product of every layer, and the input-gradient
+    product of every layer but the first; per agent also the closing forward pass on the whole batch.
+    Each product is MKL's, in the layout autograd calls it with, the best of `reps` calls after a warm-up:
+    a floor that no implementation of the same update on this machine gets under.
+    """
+    spec, train = algo.spec, cfg.train
+    batch = train.n_envs * train.rollout_steps
+    counts: Counter[tuple[str, int, int, int]] = Counter()
+
+    def count_net(sizes: list[int], n_nets: int, steps: int, minibatches: int, closing: bool) -> None:
+        rows = batch // minibatches
+        for k, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            counts[("forward", rows, fan_in, fan_out)] += n_nets * steps * minibatches
+            counts[("weight", rows, fan_in, fan_out)] += n_nets * steps * minibatches
+            if k:
+                counts[("input", rows, fan_in, fan_out)] += n_nets * steps * minibatches
+            if closing:
+                counts[("forward", batch, fan_in, fan_out)] += n_nets
+
+    hidden = list(train.hidden)
+    count_net(
+        [spec.obs_dim, *hidden, spec.act_dim], spec.n_agents, train.ppo_epochs, train.num_minibatches, True
+    )
+    count_net([spec.state_dim, *hidden, 1], 1, train.critic_epochs, train.critic_num_minibatches, False)
+    return sum(count * time_matmul(*shape, reps) for shape, count in counts.items())
+
+
+def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> float:
+    """Best seconds of one Linear layer's product: forward x W^T + b, weight gradient g^T x, input
+    gradient g W."""
+    x, g = torch.randn(rows, fan_in), torch.randn(rows, fan_out)
+    weight, bias = torch.randn(fan_out, fan_in), torch.randn(fan_out)
+    products = {
+        "forward": lambda: torch.addmm(bias, x, weight.t()),
+        "weight": lambda: torch.mm(g.t(), x),
+        "input": lambda: torch.mm(g, weight),
+    }
+    product = products[kind]
+    product()
+    best = float("inf")
+    for _ in range(reps):
+        start = time.perf_counter()
+        product()
+        best = min(best, time.perf_counter() - start)
+    return best
 
 
 def rollout_controls(venv, buffer) -> tuple[np.ndarray, list[list[tuple[int, np.ndarray, np.ndarray]]]]:
@@ -229,6 +288,11 @@ def main() -> None:
             f"(raw mj_step {happo['raw_physics_cpu_s']:.3f} cpu s of HAPPO's {happo['iteration_cpu_s']:.3f} "
             "per iteration, the same controls)"
         )
+        print(
+            f"  HAPPO update's matrix products alone, timed at its shapes here: "
+            f"{happo['update_matmul_floor_s']:.3f} s of its {happo['update_wall_s']:.3f} s; beside raw "
+            f"physics the trainer / raw physics cannot exceed {happo['trainer_over_raw_ceiling']:.2f}"
+        )
         if "eval_cost" in happo:
             print(
                 f"  evaluation (20 episodes on 10 copies, every 25 iterations): {happo['eval_s']:.1f} s "
@@ -260,10 +324,12 @@ def main() -> None:
     for scenario, goal in TRAINER_OVER_RAW.items():
         if scenario in results:
             ratio = results[scenario]["happo"]["trainer_over_raw"]
+            ceiling = results[scenario]["happo"]["trainer_over_raw_ceiling"]
             checks[f"happo_trainer_over_raw_{scenario}"] = {
                 "value": ratio,
                 "goal": f">= {goal}",
                 "met": ratio >= goal,
+                "ceiling": ceiling,
             }
     # HAPPO (HARL preset) over HAPPO (plain), whole iterations (the preset costs in the rollout too)
     cost = {s: 1.0 / results[s][PLAIN]["wall_vs_happo"] for s in scenarios}
@@ -284,7 +350,9 @@ def main() -> None:
     }
     print()
     for name, check in checks.items():
-        print(f"goal {name}: {check['value']:.2f} ({check['goal']}): {'met' if check['met'] else 'NOT met'}")
+        ceiling = f"; the matrix products' ceiling here {check['ceiling']:.2f}" if "ceiling" in check else ""
+        verdict = "met" if check["met"] else "NOT met"
+        print(f"goal {name}: {check['value']:.2f} ({check['goal']}): {verdict}{ceiling}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "results": results,
