@@ -91,7 +91,7 @@ def bench_scenario(
                 if replay is not None:
                     raw_cpu.append(raw)
         evaluation = time_evaluation(*runs["happo"][:3])
-        matmul_floor = update_matmul_floor(runs["happo"][0], runs["happo"][2])
+        floors = update_kernel_floors(runs["happo"][0], runs["happo"][2])
     finally:
         for _, venv, _, _, _ in runs.values():
             venv.close()
@@ -123,10 +123,11 @@ def bench_scenario(
     out["happo"]["raw_physics_cpu_s"] = statistics.median(raw_cpu)
     out["happo"]["trainer_over_raw"] = statistics.median(raw_cpu) / out["happo"]["iteration_cpu_s"]
     # no implementation of this update can beat the matrix products it must compute
-    out["happo"]["update_matmul_floor_s"] = matmul_floor
+    out["happo"]["update_matmul_floor_s"] = floors["matmul"]
     out["happo"]["trainer_over_raw_ceiling"] = statistics.median(raw_cpu) / (
-        statistics.median(raw_cpu) + matmul_floor
+        statistics.median(raw_cpu) + floors["matmul"]
     )
+    out["happo"]["update_layer_norm_s"] = floors["layer_norm"]
     if evaluation:
         # evaluation on vs off: an evaluation's time spread over the iterations between two of them
         per_iteration = evaluation["seconds"] / evaluation["interval"]
@@ -137,35 +138,56 @@ def bench_scenario(
     return out
 
 
-def update_matmul_floor(cfg, algo, reps: int = 5) -> float:
-    """Seconds that the matrix products of one HAPPO update take alone, each timed here at its shape.
+def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
+    """Seconds that the matrix products, and the LayerNorms, of one HAPPO update take alone, each kernel
+    timed here at its shape.
 
     Per gradient step of each agent's actor and of the critic (Linear layers of train.hidden): the
     forward product of every layer, the weight-gradient product of every layer, and the input-gradient
     product of every layer but the first; per agent also the closing forward pass on the whole batch.
     Each product is MKL's, in the layout autograd calls it with, the best of `reps` calls after a warm-up:
-    a floor that no implementation of the same update on this machine gets under.
+    "matmul" is a floor that no implementation of the same update on this machine gets under. With
+    train.layer_norm, "layer_norm" is the same count of PyTorch's LayerNorm kernels (forward and backward
+    per step, the input's without an input gradient): what HARL's feature normalisation costs the update
+    with the kernels this machine has.
     """
     spec, train = algo.spec, cfg.train
     batch = train.n_envs * train.rollout_steps
-    counts: Counter[tuple[str, int, int, int]] = Counter()
+    products: Counter[tuple[str, int, int, int]] = Counter()
+    norms: Counter[tuple[str, int, int]] = Counter()
 
     def count_net(sizes: list[int], n_nets: int, steps: int, minibatches: int, closing: bool) -> None:
-        rows = batch // minibatches
+        rows, updates = batch // minibatches, n_nets * steps * minibatches
         for k, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-            counts[("forward", rows, fan_in, fan_out)] += n_nets * steps * minibatches
-            counts[("weight", rows, fan_in, fan_out)] += n_nets * steps * minibatches
+            products[("forward", rows, fan_in, fan_out)] += updates
+            products[("weight", rows, fan_in, fan_out)] += updates
             if k:
-                counts[("input", rows, fan_in, fan_out)] += n_nets * steps * minibatches
+                products[("input", rows, fan_in, fan_out)] += updates
             if closing:
-                counts[("forward", batch, fan_in, fan_out)] += n_nets
+                products[("forward", batch, fan_in, fan_out)] += n_nets
+            if train.layer_norm:  # before the first layer, after every hidden one
+                norms[("step" if k == 0 else "step_through", rows, fan_in)] += updates
+                norms[("forward", batch, fan_in)] += n_nets if closing else 0
 
     hidden = list(train.hidden)
     count_net(
         [spec.obs_dim, *hidden, spec.act_dim], spec.n_agents, train.ppo_epochs, train.num_minibatches, True
     )
     count_net([spec.state_dim, *hidden, 1], 1, train.critic_epochs, train.critic_num_minibatches, False)
-    return sum(count * time_matmul(*shape, reps) for shape, count in counts.items())
+    return {
+        "matmul": sum(count * time_matmul(*shape, reps) for shape, count in products.items()),
+        "layer_norm": sum(count * time_layer_norm(*shape, reps) for shape, count in norms.items() if count),
+    }
+
+
+def best_seconds(fn, reps: int) -> float:
+    fn()
+    best = float("inf")
+    for _ in range(reps):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
 
 
 def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> float:
@@ -178,14 +200,24 @@ def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> f
         "weight": lambda: torch.mm(g.t(), x),
         "input": lambda: torch.mm(g, weight),
     }
-    product = products[kind]
-    product()
-    best = float("inf")
-    for _ in range(reps):
-        start = time.perf_counter()
-        product()
-        best = min(best, time.perf_counter() - start)
-    return best
+    return best_seconds(products[kind], reps)
+
+
+def time_layer_norm(kind: str, rows: int, dim: int, reps: int) -> float:
+    """Best seconds of one LayerNorm: its forward alone, or forward and backward (with or without the
+    input's gradient)."""
+    x = torch.randn(rows, dim, requires_grad=kind == "step_through")
+    weight, bias = torch.ones(dim, requires_grad=True), torch.zeros(dim, requires_grad=True)
+    grad = torch.randn(rows, dim)
+
+    def forward() -> None:
+        with torch.no_grad():
+            torch.nn.functional.layer_norm(x, (dim,), weight, bias)
+
+    def step() -> None:
+        torch.nn.functional.layer_norm(x, (dim,), weight, bias).backward(grad)
+
+    return best_seconds(forward if kind == "forward" else step, reps)
 
 
 def rollout_controls(venv, buffer) -> tuple[np.ndarray, list[list[tuple[int, np.ndarray, np.ndarray]]]]:
@@ -336,6 +368,12 @@ def main() -> None:
     for scenario, ratio in cost.items():
         cpu_ratio = 1.0 / results[scenario][PLAIN]["cpu_vs_happo"]
         print(f"{scenario} HAPPO HARL preset / plain: {ratio:.2f} wall, {cpu_ratio:.2f} cpu")
+        norms = results[scenario]["happo"]["update_layer_norm_s"]
+        plain = results[scenario][PLAIN]["iteration_wall_s"]
+        print(
+            f"  {scenario} HARL preset's LayerNorms in the update alone (PyTorch's kernels, timed at its "
+            f"shapes here): {norms:.3f} s, {norms / plain:.0%} of the preset=plain iteration"
+        )
         if args.preset_parts:
             # what switching one setting off saves, as a share of the HARL-preset iteration (CPU time)
             parts = ", ".join(
