@@ -11,12 +11,17 @@ a shared machine hits them alike; the first iteration of each is a warm-up and i
 CPU time per iteration are compared with HAPPO's; so is "pooled" time, the median rollout time over all
 algorithms (the same code runs for each) plus the algorithm's own update time, the least noisy of the
 three on a busy machine and the one the goal (MADPO <= 1.10x HAPPO) is checked on. Raw physics is
-measured in the same process: after each of HAPPO's iterations, bare `mj_step` on copies of the model replays
-that iteration's controls from the states it started at (resetting a copy where the rollout's episode
-ended), and "HAPPO trainer / raw physics" is the trainer's env steps per CPU second over raw physics'
-(goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2); HATRPO / HAPPO pooled has the goal
-<= 2.0 on Walker2d-6x1 and Humanoid-17x1. `--algorithms hatrpo,madpo` runs only those beside HAPPO (and
-HAPPO under preset=plain). Results go to results/bench/train.json.
+measured in the same process: after each iteration of HAPPO and of its preset variants, bare `mj_step` on
+copies of the model replays that iteration's controls from the states it started at (resetting a copy
+where the rollout's episode ended), and "HAPPO trainer / raw physics" is the trainer's env steps per CPU
+second over raw physics' (goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2); HATRPO /
+HAPPO pooled has the goal <= 2.0 on Walker2d-6x1 and Humanoid-17x1. Beside the trainer's ratio: the
+matrix products of HAPPO's update timed alone at their shapes (MKL's), and the ceiling they leave the
+ratio, which no implementation of the same update on the machine can pass; and the update's LayerNorm
+kernels timed alone. The HARL preset's cost (goal <= 1.10) is read at equal physics, (preset iteration -
+its raw physics + plain's raw physics) / plain iteration, since the two presets' policies drive different
+trajectories; the wall ratio as measured is printed beside it. `--algorithms hatrpo,madpo` runs only
+those beside HAPPO (and HAPPO under preset=plain). Results go to results/bench/train.json.
 """
 
 from __future__ import annotations
