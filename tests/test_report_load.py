@@ -50,6 +50,18 @@ def test_align_interpolates_inside_each_run_and_never_extrapolates() -> None:
     assert np.sum(~np.isnan(aligned), axis=0).tolist() == [1, 2, 2, 1, 1]  # runs reaching each point
 
 
+def test_a_run_keeps_its_last_episode_return_up_to_its_last_logged_step() -> None:
+    # Walker2d: the last training episode ended at 30, the run logged iterations up to 40 (the end)
+    finished = Curve(_run("a"), np.array([0.0, 10.0, 30.0]), np.array([0.0, 10.0, 30.0]), 40.0)
+    stopped = Curve(_run("b"), np.array([0.0, 10.0]), np.array([1.0, 2.0]), 20.0)
+    grid = np.array([0.0, 10.0, 20.0, 30.0, 40.0, 50.0])
+    aligned = load.align([finished, stopped], grid)
+    np.testing.assert_allclose(aligned[0, :5], [0, 10, 20, 30, 30])
+    assert np.isnan(aligned[0, 5])  # beyond what the run logged
+    np.testing.assert_allclose(aligned[1, :3], [1, 2, 2])
+    assert np.isnan(aligned[1, 3:]).all()
+
+
 def test_final_score_needs_the_end_and_averages_the_last_tenth() -> None:
     steps = np.arange(1, 101) * 100.0
     done = Curve(_run(), steps, np.arange(100.0), 10_000.0)

@@ -459,11 +459,16 @@ def step_grid(curves: list[Curve], points: int) -> np.ndarray:
 
 
 def align(curves: list[Curve], grid: np.ndarray) -> np.ndarray:
-    """[len(curves), len(grid)]: each curve interpolated inside its own step range, NaN outside it."""
+    """[len(curves), len(grid)]: each curve interpolated inside its own step range, NaN outside it.
+
+    A run's range ends where it stopped logging: training episodes end more rarely than iterations, so
+    after its last episode a run keeps that episode's return up to its last logged step (and a run that
+    trained to the end reaches the grid's end, not a step short of it).
+    """
     out = np.full((len(curves), len(grid)), np.nan)
     for i, curve in enumerate(curves):
-        inside = (grid >= curve.steps[0]) & (grid <= curve.steps[-1])
-        out[i, inside] = np.interp(grid[inside], curve.steps, curve.values)
+        inside = (grid >= curve.steps[0]) & (grid <= max(curve.last_step, curve.logged_to))
+        out[i, inside] = np.interp(grid[inside], curve.steps, curve.values)  # held after the last point
     return out
 
 
