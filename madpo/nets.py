@@ -89,6 +89,36 @@ class GaussianActor(nn.Module):
         """The action mean."""
         return self.mean_net(obs)
 
+    def prepared(self, obs: Tensor) -> Tensor:
+        """obs as `mean_of_prepared` takes them: each row normalised (no gradient) when the network starts
+        with a LayerNorm (HARL's feature normalisation), else obs itself. An update prepares its batch once
+        for all its epochs: the observations do not change within it."""
+        first = self.mean_net[0]
+        if not isinstance(first, nn.LayerNorm):
+            return obs
+        with torch.no_grad():
+            return nn.functional.layer_norm(obs, first.normalized_shape, eps=first.eps)
+
+    def mean_of_prepared(self, prepared: Tensor) -> Tensor:
+        """The action mean from `prepared(obs)`: forward(obs) bit for bit, with a cheaper backward pass.
+
+        Through the modules, the input LayerNorm's weights make autograd carry the gradient back through
+        the first Linear layer (one [batch, out] x [out, in] product per step) and through the LayerNorm
+        kernel; `_NormalisedInputLayer` takes all four parameters' gradients from one product instead.
+        """
+        net = self.mean_net
+        if not isinstance(net[0], nn.LayerNorm):
+            return net(prepared)
+        norm, linear, *rest = net
+        if not isinstance(linear, nn.Linear):  # not an mlp(): the affine part, then the layers as they are
+            h = torch.addcmul(norm.bias, prepared, norm.weight)
+            rest = [linear, *rest]
+        else:
+            h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
+        for module in rest:
+            h = module(h)
+        return h
+
     def log_prob(self, obs: Tensor, actions: Tensor) -> Tensor:
         """Joint log-density of `actions` (summed over action dimensions), shape [batch]."""
         return gaussian_log_prob(actions, self.mean_net(obs), self.log_std)
@@ -103,6 +133,34 @@ class GaussianActor(nn.Module):
 
     def linear_layers(self) -> list[nn.Linear]:
         return [m for m in self.mean_net if isinstance(m, nn.Linear)]
+
+
+class _NormalisedInputLayer(torch.autograd.Function):
+    """z = (xhat * gamma + beta) W^T + b: the input LayerNorm's affine part and the first Linear layer, on
+    inputs xhat normalised beforehand (they need no gradient).
+
+    The forward pass is the modules' bit for bit (the affine part as one addcmul rounds as nn.LayerNorm's
+    kernel does). The backward pass takes every gradient from one product G = dz^T xhat: dW = G * gamma +
+    (sum_n dz_n)^T beta, d gamma_c = sum_k W_kc G_kc, d beta = (sum_n dz_n) W, db = sum_n dz_n, where
+    autograd through the modules makes two products of that size (dW, and dz W for the LayerNorm's
+    weights) and runs the LayerNorm's backward kernel.
+    """
+
+    @staticmethod
+    def forward(ctx, xhat: Tensor, gamma: Tensor, beta: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+        ctx.save_for_backward(xhat, gamma, beta, weight)
+        return torch.addmm(bias, torch.addcmul(beta, xhat, gamma), weight.t())
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
+        xhat, gamma, beta, weight = ctx.saved_tensors
+        products = grad.t().mm(xhat)  # [out, in]
+        grad_bias = grad.sum(0)
+        grad_weight = (products * gamma).addr_(grad_bias, beta)
+        grad_gamma = (products * weight).sum(0)
+        grad_beta = grad_bias @ weight
+        return None, grad_gamma, grad_beta, grad_weight, grad_bias
 
 
 def gaussian_log_prob(actions: Tensor, mean: Tensor, log_std: Tensor) -> Tensor:

@@ -100,6 +100,36 @@ def test_stacked_actors_give_the_per_agent_actors_means(layer_norm: bool) -> Non
     assert torch.equal(stacked.log_std[:, 0], torch.stack([a.log_std for a in actors]).detach())
 
 
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_a_prepared_batch_gives_the_modules_means_bit_for_bit_and_their_gradients(layer_norm: bool) -> None:
+    # the update's path (inputs normalised once, the input LayerNorm folded into the first layer's
+    # products) against autograd through the modules
+    torch.manual_seed(3)
+    actor = GaussianActor(23, 1, [32, 16], 0.5, 0.01, layer_norm)
+    random_affine(actor, seed=4)
+    obs = torch.randn(500, 23) * 3 + 1
+    weights = torch.randn(500, 1)
+    prepared = actor.prepared(obs)
+    assert (prepared is obs) != layer_norm and not prepared.requires_grad
+    mean = actor.mean_of_prepared(prepared)
+    assert torch.equal(mean, actor(obs))
+    gradients = []
+    for forward in (lambda: actor(obs), lambda: actor.mean_of_prepared(prepared)):
+        actor.zero_grad(set_to_none=True)
+        (forward() * weights).sum().backward()
+        gradients.append([p.grad.clone() for p in actor.mean_net.parameters()])
+    for modules, folded in zip(*gradients, strict=True):
+        torch.testing.assert_close(folded, modules, rtol=1e-4, atol=1e-5 * modules.abs().max().item())
+    double = GaussianActor(23, 1, [32, 16], 0.5, 0.01, layer_norm).double()
+    double.load_state_dict(actor.state_dict())
+    obs64, weights64 = obs.double(), weights.double()
+    expected = torch.autograd.grad((double(obs64) * weights64).sum(), list(double.mean_net.parameters()))
+    folded = double.mean_of_prepared(double.prepared(obs64))
+    found = torch.autograd.grad((folded * weights64).sum(), list(double.mean_net.parameters()))
+    for a, b in zip(found, expected, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
 def test_stacked_actors_keep_a_snapshot_and_accept_a_shared_actor() -> None:
     torch.manual_seed(2)
     shared = GaussianActor(5, 1, [8], 0.5, 0.01, layer_norm=True)

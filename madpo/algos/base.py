@@ -233,9 +233,10 @@ class Algorithm:
         entropy_coef = self.cfg.algo.get("entropy_coef", 0.0)
         stats = Stats()
         first_step = True
+        inputs = actor.prepared(obs)  # once: the observations do not change within the update
         for _ in range(train.ppo_epochs):
             for mb in self.minibatches(obs.shape[0], train.num_minibatches):
-                mean = actor(obs[mb])
+                mean = actor.mean_of_prepared(inputs[mb])
                 log_probs = gaussian_log_prob(actions[mb], mean, actor.log_std)
                 ratio = torch.exp(log_probs - old_log_probs[mb])
                 if ratio_scale is not None:
@@ -270,7 +271,7 @@ class Algorithm:
                     }
                 )
         with torch.no_grad():
-            new_log_probs = actor.log_prob(obs, actions)
+            new_log_probs = gaussian_log_prob(actions, actor.mean_of_prepared(inputs), actor.log_std)
             stats.add({M.KL_OLD: sample_kl(new_log_probs, old_log_probs).item()})
         return ActorStep(stats.means(), new_log_probs)
 
