@@ -63,7 +63,8 @@ def fisher_vector_product(
 ) -> Callable[[Tensor], Tensor]:
     """v -> (F + damping I) v over [*actor.mean_net.parameters(), actor.std_param], at the current parameters.
 
-    `mean` is actor(obs) with its graph, which every product's backward pass reuses (retain_graph).
+    `mean` is the actor's mean on obs with its graph (actor(obs), or mean_of_prepared on it), which every
+    product's backward pass reuses (retain_graph).
 
     F is the Hessian of mean_n KL(pi_old(.|o_n) || pi_theta(.|o_n)) at theta = theta_old. There the KL's
     gradient in the policy's outputs is zero, so F = J^T H J exactly: J the Jacobian of the outputs (the
@@ -115,7 +116,8 @@ class HATRPO(HAPPO):
         actor = self.actors[agent]
         params = [*actor.mean_net.parameters(), actor.std_param]  # fisher_vector_product's order
         old_params = parameters_to_vector(params).detach()
-        mean = actor(obs)  # with its graph: the gradient and every Fisher-vector product use it
+        inputs = actor.prepared(obs)  # once: the observations do not change within the update
+        mean = actor.mean_of_prepared(inputs)  # with its graph: the gradient and every product use it
         old_mean, old_log_std = mean.detach(), actor.log_std.detach().clone()
 
         def surrogate_of(mean: Tensor) -> tuple[Tensor, Tensor]:
@@ -138,7 +140,7 @@ class HATRPO(HAPPO):
             with torch.no_grad():
                 for _ in range(algo.line_search_steps):
                     vector_to_parameters(old_params + fraction * full_step, params)
-                    trial_mean = actor(obs)  # one forward pass for both the surrogate and the KL
+                    trial_mean = actor.mean_of_prepared(inputs)  # one pass for the surrogate and the KL
                     trial, new_log_probs = surrogate_of(trial_mean)
                     improvement = float(trial - objective)
                     kl_new = float(gaussian_kl(old_mean, old_log_std, trial_mean, actor.log_std).mean())
@@ -153,7 +155,8 @@ class HATRPO(HAPPO):
         with torch.no_grad():
             if not accepted:
                 vector_to_parameters(old_params, params)
-                kl_new, new_log_probs = 0.0, actor.log_prob(obs, actions)
+                kl_new = 0.0
+                new_log_probs = gaussian_log_prob(actions, actor.mean_of_prepared(inputs), actor.log_std)
             assert new_log_probs is not None
             loss = -(torch.exp(new_log_probs - old_log_probs) * weights).mean()
             stats = {
