@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from bench_divergence import best_times
 from bench_env import RawReplay
 
 from madpo import metrics as M
@@ -138,15 +139,15 @@ def bench_scenario(
     # no implementation of this update can beat the matrix products it must compute
     out["happo"]["update_matmul_floor_s"] = floors["matmul"]
     out["happo"]["trainer_over_raw_ceiling"] = raw / (raw + floors["matmul"])
+    out["happo"]["update_layer_norm_s"] = floors["layer_norm"]
     # The preset's policies act differently from plain's (another std, another action map), so their
     # rollouts cost the physics differently; on plain's physics the preset's own work costs this much
+    plain = out[PLAIN]
     for row in out.values():
-        if "raw_physics_cpu_s" in row and row is not out[PLAIN]:
-            plain = out[PLAIN]
-            row["cpu_vs_plain_equal_physics"] = (
-                row["iteration_cpu_s"] - row["raw_physics_cpu_s"] + plain["raw_physics_cpu_s"]
-            ) / plain["iteration_cpu_s"]
-    out["happo"]["update_layer_norm_s"] = floors["layer_norm"]
+        if "raw_physics_cpu_s" in row and row is not plain:
+            row["cpu_vs_plain_equal_physics"] = (own_work(row) + plain["raw_physics_cpu_s"]) / plain[
+                "iteration_cpu_s"
+            ]
     if evaluation:
         # evaluation on vs off: an evaluation's time spread over the iterations between two of them
         per_iteration = evaluation["seconds"] / evaluation["interval"]
@@ -205,13 +206,9 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
 
 
 def best_seconds(fn, reps: int) -> float:
+    """The fastest of `reps` calls of fn after a warm-up call."""
     fn()
-    best = float("inf")
-    for _ in range(reps):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
+    return best_times([fn], reps)[0]
 
 
 def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> float:

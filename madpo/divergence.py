@@ -48,7 +48,7 @@ How it is computed, and why:
   by its Taylor polynomial (relative truncation error < 1e-10) and each weighted kernel mean becomes a
   contraction of power sums sum_j w_ij b_j^m, one matrix product per weight matrix. The fixed sides'
   power sums are cached with their own term, so a gradient step costs two products with pi's own
-  weights instead of three [n, n] kernels (at n = 1000, 2.4 ms instead of 22 ms per step here). It
+  weights instead of three [n, n] kernels (make bench-divergence times both forms side by side). It
   equals the kernel form to 1e-8 (tests/test_divergence.py).
 - When sigma is large against the spread of the states (the paper's sigma = 1e3 on raw MaMuJoCo
   states of norm ~12), every state weight is uniform: the estimate compares the action marginals,
@@ -188,9 +188,8 @@ def with_fixed_term(grams: StateGrams, actions_q: Tensor) -> StateGrams:
     scale = 0.5 / grams.sigma**2
     with torch.no_grad():
         if _series_applies(scale, actions_q):
-            powers = _powers(actions_q)
-            value_rows = _series_coefficients(scale)[0].T @ powers
-            log_qq = math.log1p(float((value_rows * _power_sums(grams.weight_qq, actions_q)).sum()))
+            value_rows, _ = _series_rows(scale, actions_q)
+            log_qq = _series_log_mean(value_rows, _power_sums(grams.weight_qq, actions_q))
             log_fixed = torch.tensor(log_qq, dtype=actions_q.dtype)
             sums = (_power_sums(grams.weight_pq, actions_q), _power_sums(grams.weight_qp, actions_q))
             return grams._replace(fixed_actions=actions_q, log_fixed_term=log_fixed, fixed_power_sums=sums)
@@ -240,6 +239,19 @@ def _series_coefficients(scale: float) -> tuple[Tensor, Tensor]:
         for power in range(2 * k):
             grad[power, 2 * k - 1 - power] += c * 2 * k * math.comb(2 * k - 1, power)
     return value, grad
+
+
+def _series_rows(scale: float, a: Tensor) -> tuple[Tensor, Tensor]:
+    """[2 order + 1, n] each: the coefficient rows of the points a that contract with power sums Q into
+    sum_j w_ij expm1(...) (the value rows) and its derivative in a_i (the gradient rows)."""
+    value_coef, grad_coef = _series_coefficients(scale)
+    powers = _powers(a)
+    return value_coef.T @ powers, grad_coef.T @ powers
+
+
+def _series_log_mean(value_rows: Tensor, power_sums: Tensor) -> float:
+    """log M = log1p(sum_ij w_ij expm1(...)) of one weighted kernel mean, in float64."""
+    return math.log1p(float((value_rows * power_sums).sum()))
 
 
 # The keyword argument of conditional_cs_divergence shadows the function's name inside it.
@@ -423,12 +435,10 @@ class _CurrentSideTerms(torch.autograd.Function):
         from their cache. Sums and logs in float64.
         """
         need_a = ctx.needs_input_grad[0]
-        value_coef, grad_coef = _series_coefficients(scale)
-        powers = _powers(a)
-        value_rows, grad_rows = value_coef.T @ powers, grad_coef.T @ powers
+        value_rows, grad_rows = _series_rows(scale, a)
         weight_pp = grams_per_side[0].weight_pp
         own = _power_sums(weight_pp, a)
-        log_pp = math.log1p(float((value_rows * own).sum()))
+        log_pp = _series_log_mean(value_rows, own)
         if need_a:  # a_i is a row and a column of its own kernel
             own_grad = (grad_rows * (own + _power_sums(weight_pp.T, a))).sum(0).mul_(math.exp(-log_pp))
         values, ctx.grad_a, ctx.grad_b = [], [], []
@@ -436,8 +446,7 @@ class _CurrentSideTerms(torch.autograd.Function):
             sums = grams.fixed_power_sums
             if sums is None:
                 sums = (_power_sums(grams.weight_pq, b), _power_sums(grams.weight_qp, b))
-            log_pq = math.log1p(float((value_rows * sums[0]).sum()))
-            log_qp = math.log1p(float((value_rows * sums[1]).sum()))
+            log_pq, log_qp = _series_log_mean(value_rows, sums[0]), _series_log_mean(value_rows, sums[1])
             fixed = 0.0 if log_fixed is None else log_fixed
             values.append(torch.tensor(log_pp - log_pq - log_qp + fixed, dtype=a.dtype))
             grad_a = None

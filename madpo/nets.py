@@ -109,15 +109,15 @@ class GaussianActor(nn.Module):
         net = self.mean_net
         if not isinstance(net[0], nn.LayerNorm):
             return net(prepared)
-        norm, linear, *rest = net
-        if not isinstance(linear, nn.Linear):  # not an mlp(): the affine part, then the layers as they are
-            h = torch.addcmul(norm.bias, prepared, norm.weight)
-            rest = [linear, *rest]
-        else:
-            h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
+        norm, linear, *rest = net  # mlp(): the input LayerNorm is followed by a Linear layer
+        h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
         for module in rest:
             h = module(h)
         return h
+
+    def log_prob_of_prepared(self, prepared: Tensor, actions: Tensor) -> Tensor:
+        """log_prob(obs, actions) from `prepared(obs)`, bit for bit."""
+        return gaussian_log_prob(actions, self.mean_of_prepared(prepared), self.log_std)
 
     def log_prob(self, obs: Tensor, actions: Tensor) -> Tensor:
         """Joint log-density of `actions` (summed over action dimensions), shape [batch]."""

@@ -271,7 +271,7 @@ class Algorithm:
                     }
                 )
         with torch.no_grad():
-            new_log_probs = gaussian_log_prob(actions, actor.mean_of_prepared(inputs), actor.log_std)
+            new_log_probs = actor.log_prob_of_prepared(inputs, actions)
             stats.add({M.KL_OLD: sample_kl(new_log_probs, old_log_probs).item()})
         return ActorStep(stats.means(), new_log_probs)
 

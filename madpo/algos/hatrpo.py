@@ -155,8 +155,7 @@ class HATRPO(HAPPO):
         with torch.no_grad():
             if not accepted:
                 vector_to_parameters(old_params, params)
-                kl_new = 0.0
-                new_log_probs = gaussian_log_prob(actions, actor.mean_of_prepared(inputs), actor.log_std)
+                kl_new, new_log_probs = 0.0, actor.log_prob_of_prepared(inputs, actions)
             assert new_log_probs is not None
             loss = -(torch.exp(new_log_probs - old_log_probs) * weights).mean()
             stats = {
