@@ -4,9 +4,11 @@
 
 For a change meant only for speed (issue 12): train the same config and seed with the old code
 (PYTHONPATH=<old checkout> madpo train ... --run-dir A) and the new (--run-dir B), then compare. It prints
-the first iteration at which any logged training metric differs (timings aside), the chosen metric of both
-runs side by side (its mean over windows of --every iterations), and both runs' evaluation returns. Exit
-status 0 whichever way they fall; 2 when a run log cannot be read or the runs have no iterations in common.
+the first iteration at which any logged training metric differs (timings aside) and, there and at the next
+common iteration, the largest difference of a numeric metric relative to run A (how far apart the runs are
+when they part), the chosen metric of both runs side by side (its mean over windows of --every
+iterations), and both runs' evaluation returns. Exit status 0 whichever way they fall; 2 when a run log
+cannot be read or the runs have no iterations in common.
 """
 
 from __future__ import annotations
@@ -44,6 +46,20 @@ def first_difference(a: dict[int, dict], b: dict[int, dict]) -> tuple[int, str] 
     return None
 
 
+def largest_relative_difference(a: dict[str, Any], b: dict[str, Any]) -> tuple[str, float] | None:
+    """(metric, |b - a| / |a|) of the numeric metric, timings aside, whose values in two records differ
+    most relative to a's (inf where a's is 0 and b's is not); None when no numeric metric is in both."""
+    largest = None
+    for key in sorted((set(a) & set(b)) - TIMING - {M.ITERATION}):
+        x, y = a[key], b[key]
+        if isinstance(x, bool) or not isinstance(x, int | float) or not isinstance(y, int | float):
+            continue
+        relative = abs(y - x) / abs(x) if x else (0.0 if y == x else float("inf"))
+        if largest is None or relative > largest[1]:
+            largest = (key, relative)
+    return largest
+
+
 def window_mean(runs: dict[int, dict], window: list[int], metric: str) -> float | None:
     values = [runs[i][metric] for i in window if isinstance(runs[i].get(metric), int | float)]
     return sum(values) / len(values) if values else None
@@ -79,6 +95,10 @@ def main() -> int:
         print("bit-identical: every logged value but the timings is equal at every common iteration")
     else:
         print(f"first difference: iteration {difference[0]}, {difference[1]}")
+        for iteration in [i for i in common if i >= difference[0]][:2]:
+            largest = largest_relative_difference(a[iteration], b[iteration])
+            if largest is not None:
+                print(f"  iteration {iteration}: largest relative difference {largest[1]:.1e} ({largest[0]})")
     # windows of --every iterations: the metric's mean over the window's iterations that logged it (an
     # iteration ends no episode when every episode is longer than the rollout, e.g. HalfCheetah's 1000)
     print(f"\n{'iterations':>10} {'env steps':>10} {args.metric + ' A':>22} {args.metric + ' B':>22}")
