@@ -281,9 +281,10 @@ class Algorithm:
         self.value_norm.update(batch.returns)
         targets = self.value_norm.normalize(batch.returns)
         stats = Stats()
+        inputs = self.critic.prepared(batch.state)  # once: the states do not change within the update
         for _ in range(train.critic_epochs):
             for mb in self.minibatches(targets.shape[0], train.critic_num_minibatches):
-                values, old = self.critic(batch.state[mb]), batch.value_preds[mb]
+                values, old = self.critic.value_of_prepared(inputs[mb]), batch.value_preds[mb]
                 clipped = old + (values - old).clamp(-train.clip, train.clip)
                 loss = torch.max(
                     nn.functional.huber_loss(values, targets[mb], reduction="none", delta=train.huber_delta),
