@@ -139,7 +139,9 @@ def bench_scenario(
     # no implementation of this update can beat the matrix products it must compute
     out["happo"]["update_matmul_floor_s"] = floors["matmul"]
     out["happo"]["trainer_over_raw_ceiling"] = raw / (raw + floors["matmul"])
-    out["happo"]["update_layer_norm_s"] = floors["layer_norm"]
+    for key in ("layer_norm", "composed_layer_norm", "rollout_layer_norm"):
+        if key in floors:
+            out["happo"][f"{key}_s"] = floors[key]
     # The preset's policies act differently from plain's (another std, another action map), so their
     # rollouts cost the physics differently; on plain's physics the preset's own work costs this much
     plain = out[PLAIN]
@@ -164,17 +166,23 @@ def own_work(row: dict[str, float]) -> float:
 
 
 def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
-    """Seconds that the matrix products, and the LayerNorms, of one HAPPO update take alone, each kernel
+    """Seconds that the matrix products, and the LayerNorms, of one HAPPO iteration take alone, each kernel
     timed here at its shape.
 
     Per gradient step of each agent's actor and of the critic (Linear layers of train.hidden): the
     forward product of every layer, the weight-gradient product of every layer, and the input-gradient
     product of every layer but the first; per agent also the closing forward pass on the whole batch.
     Each product is MKL's, in the layout autograd calls it with, the best of `reps` calls after a warm-up:
-    "matmul" is a floor that no implementation of the same update on this machine gets under. With
-    train.layer_norm, "layer_norm" is the same count of PyTorch's LayerNorm kernels (forward and backward
-    per step, the input's without an input gradient): what HARL's feature normalisation costs the update
-    with the kernels this machine has.
+    "matmul" is a floor that no implementation of the same update on this machine gets under.
+
+    With train.layer_norm, "layer_norm" counts PyTorch's LayerNorm kernels as the update runs them: the
+    input's once per network and update (its batch is normalised once, `prepare_input`), every hidden
+    one forward and backward per step and forward in the closing pass. "rollout_layer_norm" counts the
+    rollout's: per environment step, the stacked actors' and the critic's, forward. Warm kernels in a
+    loop run faster than between physics steps, so both are floors of what HARL's feature normalisation
+    costs with the kernels this machine has. "composed_layer_norm" is the same update count with a
+    LayerNorm built from PyTorch's elementwise and reduction ops (autograd's backward): the other way
+    PyTorch offers to compute it.
     """
     spec, train = algo.spec, cfg.train
     batch = train.n_envs * train.rollout_steps
@@ -190,8 +198,12 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
                 products[("input", rows, fan_in, fan_out)] += updates
             if closing:
                 products[("forward", batch, fan_in, fan_out)] += n_nets
-            if train.layer_norm:  # before the first layer, after every hidden one
-                norms[("step" if k == 0 else "step_through", rows, fan_in)] += updates
+            if not train.layer_norm:
+                continue
+            if k == 0:  # before the first layer: normalised once per update
+                norms[("forward", batch, fan_in)] += n_nets
+            else:  # after every hidden layer
+                norms[("step_through", rows, fan_in)] += updates
                 norms[("forward", batch, fan_in)] += n_nets if closing else 0
 
     hidden = list(train.hidden)
@@ -199,10 +211,18 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
         [spec.obs_dim, *hidden, spec.act_dim], spec.n_agents, train.ppo_epochs, train.num_minibatches, True
     )
     count_net([spec.state_dim, *hidden, 1], 1, train.critic_epochs, train.critic_num_minibatches, False)
-    return {
-        "matmul": sum(count * time_matmul(*shape, reps) for shape, count in products.items()),
-        "layer_norm": sum(count * time_layer_norm(*shape, reps) for shape, count in norms.items() if count),
-    }
+    floors = {"matmul": sum(count * time_matmul(*shape, reps) for shape, count in products.items())}
+    if train.layer_norm:
+        floors["layer_norm"] = sum(count * time_layer_norm(*shape, reps) for shape, count in norms.items())
+        floors["composed_layer_norm"] = sum(
+            count * time_layer_norm(*shape, reps, composed) for shape, count in norms.items()
+        )
+        per_step = sum(
+            time_layer_norm_inference((spec.n_agents, train.n_envs, d), reps) for d in [spec.obs_dim, *hidden]
+        )
+        per_step += sum(time_layer_norm_inference((train.n_envs, d), reps) for d in [spec.state_dim, *hidden])
+        floors["rollout_layer_norm"] = train.rollout_steps * per_step
+    return floors
 
 
 def best_seconds(fn, reps: int) -> float:
@@ -224,21 +244,44 @@ def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> f
     return best_seconds(products[kind], reps)
 
 
-def time_layer_norm(kind: str, rows: int, dim: int, reps: int) -> float:
-    """Best seconds of one LayerNorm: its forward alone, or forward and backward (with or without the
-    input's gradient)."""
+def time_layer_norm(kind: str, rows: int, dim: int, reps: int, norm=None) -> float:
+    """Best seconds of one LayerNorm in an update: its forward alone, or forward and backward through it
+    (kind "step_through"). `norm` replaces PyTorch's kernel (torch.nn.functional.layer_norm's arguments)."""
+    norm = norm or torch.nn.functional.layer_norm
     x = torch.randn(rows, dim, requires_grad=kind == "step_through")
     weight, bias = torch.ones(dim, requires_grad=True), torch.zeros(dim, requires_grad=True)
     grad = torch.randn(rows, dim)
 
     def forward() -> None:
         with torch.no_grad():
-            torch.nn.functional.layer_norm(x, (dim,), weight, bias)
+            norm(x, (dim,), weight, bias)
 
     def step() -> None:
-        torch.nn.functional.layer_norm(x, (dim,), weight, bias).backward(grad)
+        norm(x, (dim,), weight, bias).backward(grad)
 
     return best_seconds(forward if kind == "forward" else step, reps)
+
+
+def time_layer_norm_inference(shape: tuple[int, ...], reps: int) -> float:
+    """Best seconds of one rollout LayerNorm (inference mode, the affine part in the kernel) at `shape`:
+    the mean of 100 calls, so that the call's own overhead is counted as the rollout pays it."""
+    x, weight, bias = torch.randn(shape), torch.ones(shape[-1]), torch.zeros(shape[-1])
+
+    def hundred() -> None:
+        with torch.inference_mode():
+            for _ in range(100):
+                torch.nn.functional.layer_norm(x, shape[-1:], weight, bias)
+
+    return best_seconds(hundred, reps) / 100
+
+
+def composed(
+    x: torch.Tensor, shape: tuple[int, ...], weight: torch.Tensor, bias: torch.Tensor
+) -> torch.Tensor:
+    """LayerNorm from PyTorch's elementwise and reduction ops (eps 1e-5, as nn.LayerNorm's default)."""
+    centred = x - x.mean(-1, keepdim=True)
+    rstd = torch.rsqrt(centred.square().mean(-1, keepdim=True) + 1e-5)
+    return torch.addcmul(bias, centred * rstd, weight)
 
 
 def rollout_controls(venv, buffer) -> tuple[np.ndarray, list[list[tuple[int, np.ndarray, np.ndarray]]]]:
@@ -387,6 +430,14 @@ def main() -> None:
     # HAPPO (HARL preset) over HAPPO (plain), whole iterations (the preset costs in the rollout too)
     cost = {s: 1.0 / results[s][PLAIN]["wall_vs_happo"] for s in scenarios}
     equal_physics = {s: results[s]["happo"]["cpu_vs_plain_equal_physics"] for s in scenarios}
+    # plain's work plus the preset's LayerNorm kernels and nothing else: no implementation that computes
+    # HARL's network with PyTorch's LayerNorm gets the preset's cost under this
+    preset_floor = {
+        s: 1.0
+        + (results[s]["happo"]["layer_norm_s"] + results[s]["happo"]["rollout_layer_norm_s"])
+        / results[s][PLAIN]["iteration_cpu_s"]
+        for s in scenarios
+    }
     for scenario, ratio in cost.items():
         rows = results[scenario]
         cpu_ratio = 1.0 / rows[PLAIN]["cpu_vs_happo"]
@@ -395,11 +446,12 @@ def main() -> None:
             f"{equal_physics[scenario]:.2f} (raw mj_step of each one's own controls: preset "
             f"{rows['happo']['raw_physics_cpu_s']:.3f} s, plain {rows[PLAIN]['raw_physics_cpu_s']:.3f} s)"
         )
-        norms = rows["happo"]["update_layer_norm_s"]
-        plain = rows[PLAIN]["iteration_wall_s"]
+        happo = rows["happo"]
         print(
-            f"  {scenario} HARL preset's LayerNorms in the update alone (PyTorch's kernels, timed at its "
-            f"shapes here): {norms:.3f} s, {norms / plain:.0%} of the preset=plain iteration"
+            f"  {scenario} HARL preset's LayerNorms alone (PyTorch's kernels, timed at its shapes here): "
+            f"update {happo['layer_norm_s']:.3f} s, rollout {happo['rollout_layer_norm_s']:.3f} s. With no "
+            f"other cost the preset / plain would be {preset_floor[scenario]:.2f}. The update's LayerNorms "
+            f"built from PyTorch's elementwise ops instead: {happo['composed_layer_norm_s']:.3f} s"
         )
         if args.preset_parts:
             # what switching one setting off saves of the HARL-preset iteration (CPU time), as measured and
@@ -419,10 +471,13 @@ def main() -> None:
         "value": max(equal_physics.values()),
         "goal": f"<= {GOALS['harl_preset_cost']} at equal physics; measured {max(cost.values()):.2f}",
         "met": max(equal_physics.values()) <= GOALS["harl_preset_cost"],
+        "floor": preset_floor[max(equal_physics, key=equal_physics.get)],
     }
     print()
     for name, check in checks.items():
         ceiling = f"; the matrix products' ceiling here {check['ceiling']:.2f}" if "ceiling" in check else ""
+        if "floor" in check:
+            ceiling = f"; PyTorch's LayerNorm kernels alone put it at {check['floor']:.2f} or more"
         verdict = "met" if check["met"] else "NOT met"
         print(f"goal {name}: {check['value']:.2f} ({check['goal']}): {verdict}{ceiling}")
     args.out.parent.mkdir(parents=True, exist_ok=True)

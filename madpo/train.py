@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
 
 from madpo import checkpoint, envs
 from madpo import metrics as M
@@ -93,6 +94,7 @@ class Collector:
         policy = StackedActors(algo.actors)
         buf.log_std.copy_(policy.log_std[:, 0])
         episodes: list[tuple[int, float, int]] = []
+        truncations: list[tuple[int, Tensor, Tensor]] = []  # (step, envs, their final states)
         with torch.inference_mode():
             for t in range(buf.steps):
                 buf.obs[:, t] = self.obs
@@ -103,8 +105,6 @@ class Collector:
                     raise Diverged(non_finite_actions(algo.actors, self.obs, mean, policy.std, self.lr_hint))
                 buf.means[:, t] = mean
                 buf.actions[:, t] = actions
-                buf.log_probs[:, t] = gaussian_log_prob(actions, mean, policy.log_std)
-                buf.values[t] = algo.critic(self.state)
                 step = venv.step(list(actions.numpy()))
                 self.set_current(step.obs, step.state)
                 buf.rewards_np[t] = step.reward
@@ -114,10 +114,20 @@ class Collector:
                 if cut.size:
                     final_state = self.standardize(step.final_state[cut])
                     final = torch.from_numpy(np.ascontiguousarray(final_state, dtype=np.float32))
-                    buf.truncation_values[t, torch.from_numpy(cut)] = algo.critic(final)
+                    truncations.append((t, torch.from_numpy(cut), final))
                 steps_now = env_steps_before + (t + 1) * n_envs
                 episodes += [(steps_now, float(ret), int(length)) for _, ret, length in step.episodes]
-            buf.last_values.copy_(algo.critic(self.state))
+            # Neither the log-densities nor the critic's values steer the rollout, so each is computed once
+            # for the whole rollout rather than once per step: one call where there were `steps`.
+            buf.log_probs.copy_(gaussian_log_prob(buf.actions, buf.means, policy.log_std.unsqueeze(1)))
+            visited = buf.state.reshape(-1, buf.state.shape[-1])
+            values = algo.critic(torch.cat([visited, self.state, *(final for _, _, final in truncations)]))
+            buf.values.copy_(values[: visited.shape[0]].reshape(buf.values.shape))
+            buf.last_values.copy_(values[visited.shape[0] : visited.shape[0] + n_envs])
+            start = visited.shape[0] + n_envs
+            for t, cut_envs, _ in truncations:
+                buf.truncation_values[t, cut_envs] = values[start : start + len(cut_envs)]
+                start += len(cut_envs)
         return episodes
 
     def state_dict(self) -> dict[str, Any]:

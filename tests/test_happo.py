@@ -97,3 +97,26 @@ def test_mappo_shares_one_actor() -> None:
     algo.update(random_batch())
     assert any(not torch.equal(p, q) for p, q in zip(before, algo.actors[0].parameters(), strict=True))
     assert len(algo.state_dict()["actors"]) == 1
+
+
+def test_the_fused_adam_takes_the_default_adams_steps() -> None:
+    # every network's optimiser is PyTorch's fused Adam: the same update as the default path, to rounding
+    from madpo.algos.base import adam
+    from madpo.nets import GaussianActor
+
+    torch.manual_seed(0)
+    actor = GaussianActor(23, 1, [64, 64], 0.5, 0.01, layer_norm=True, std_mode="sigmoid")
+    twin, before = copy.deepcopy(actor), copy.deepcopy(actor)
+    fused, default = adam(actor, 5e-4, 1e-5), torch.optim.Adam(twin.parameters(), lr=5e-4, eps=1e-5)
+    assert fused.param_groups[0]["fused"]
+    g = torch.Generator().manual_seed(1)
+    for _ in range(20):
+        for p, q in zip(actor.parameters(), twin.parameters(), strict=True):
+            p.grad = torch.randn(p.shape, generator=g)
+            q.grad = p.grad.clone()
+        fused.step()
+        default.step()
+    moved = [(p - q).abs().max().item() for p, q in zip(actor.parameters(), twin.parameters(), strict=True)]
+    assert max(moved) < 1e-6
+    steps = [(p - q).abs().max().item() for p, q in zip(actor.parameters(), before.parameters(), strict=True)]
+    assert min(steps) > 1e-4  # every parameter moved: the comparison above is not of two idle optimisers

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from fake_vec_env import make_fake_vec_env
@@ -17,9 +18,10 @@ from madpo.algos.base import REGISTRY, ExtraTerm
 from madpo.algos.sequential import Sequential
 from madpo.buffer import compute_gae
 from madpo.config import compose_config
-from madpo.nets import non_finite_actions
+from madpo.nets import StackedActors, gaussian_log_prob, non_finite_actions
+from madpo.observations import standardize_rows
 from madpo.sink import TOPIC_EPISODE, TOPIC_EVAL, TOPIC_ITERATION, MemorySink
-from madpo.train import TrainingError, train_run
+from madpo.train import TrainingError, build, train_run
 
 TINY = ["train.n_envs=2", "train.rollout_steps=50", "train.hidden=[16,16]", "budget.total_steps=400"]
 
@@ -207,3 +209,47 @@ def test_every_algorithm_trains_two_iterations_on_mamujoco(algo: str, env: str, 
     assert [r[M.ITERATION] for r in sink.records[TOPIC_EVAL]] == [0, 1]  # the first and the last
     assert all(r[M.EVAL_RETURN] == r[M.EVAL_RETURN] for r in sink.records[TOPIC_EVAL])
     assert all(isinstance(r[M.LOSS_POLICY], float) and r[M.LOSS_POLICY] == r[M.LOSS_POLICY] for r in records)
+
+
+def test_the_rollout_values_and_log_densities_equal_one_call_per_step() -> None:
+    # the collector computes them once for the whole rollout; each must equal what a call at its own step
+    # gives, the truncated copies' bootstrap values included (episodes of 7 steps end inside the rollout).
+    # A product over all the rollout's rows may round differently from one over a step's 2 rows.
+    cfg = compose_config(["algo=happo", "env=HalfCheetah-6x1", "env.max_episode_steps=7", *TINY[:3]])
+    venv, algo, collector = build(cfg)
+    finals: list[tuple[int, torch.Tensor, torch.Tensor]] = []
+    step = venv.step
+
+    def recording_step(actions):
+        result = step(actions)
+        cut = np.flatnonzero(result.truncated & ~result.terminated)
+        if cut.size:
+            final = torch.from_numpy(standardize_rows(result.final_state[cut]).astype(np.float32))
+            finals.append((steps_taken[0], torch.from_numpy(cut), final))
+        steps_taken[0] += 1
+        return result
+
+    steps_taken = [0]
+    try:
+        venv.step = recording_step
+        collector.set_current(*venv.reset())
+        collector.collect(algo, 0)
+    finally:
+        venv.close()
+    buf, policy = collector.buffer, StackedActors(algo.actors)
+    with torch.no_grad():
+        for t in range(buf.steps):
+            close(buf.values[t], algo.critic(buf.state[t]))
+            expected = gaussian_log_prob(buf.actions[:, t], policy.mean(buf.obs[:, t]), policy.log_std)
+            assert torch.equal(buf.log_probs[:, t], expected)
+        close(buf.last_values, algo.critic(collector.state))
+        assert len(finals) == buf.steps // 7
+        bootstrapped = torch.zeros_like(buf.truncation_values)
+        for t, envs, final in finals:
+            bootstrapped[t, envs] = algo.critic(final)
+        close(buf.truncation_values, bootstrapped)
+        assert bool((bootstrapped != 0).any())
+
+
+def close(found: torch.Tensor, expected: torch.Tensor) -> None:
+    torch.testing.assert_close(found, expected, rtol=1e-5, atol=1e-6)

@@ -78,6 +78,13 @@ def check_finite(value: Tensor, quantity: str) -> None:
         )
 
 
+def adam(module: nn.Module, lr: float, eps: float) -> torch.optim.Adam:
+    """Adam over `module`'s parameters, as PyTorch's fused kernel: one pass per parameter tensor where the
+    default CPU path makes about ten, a few times faster on the small tensors of these networks (HARL's
+    LayerNorms add 2 per layer). It rounds differently from the default path (~1e-8 after 20 steps)."""
+    return torch.optim.Adam(module.parameters(), lr=lr, eps=eps, fused=True)
+
+
 def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
     """One agent's actor as cfg.train describes it (drawing its initial weights from torch's global RNG)."""
     train = cfg.train
@@ -178,11 +185,11 @@ class Algorithm:
         )  # minibatch permutations, reparameterisation noise
         n_actors = 1 if self.shares_actor else spec.n_agents
         unique = [make_actor(cfg, spec) for _ in range(n_actors)]
-        optims = [torch.optim.Adam(a.parameters(), lr=train.actor_lr, eps=train.opti_eps) for a in unique]
+        optims = [adam(a, train.actor_lr, train.opti_eps) for a in unique]
         self.actors: list[GaussianActor] = unique * spec.n_agents if self.shares_actor else unique
         self.actor_optims: list[torch.optim.Adam] = optims * spec.n_agents if self.shares_actor else optims
         self.critic = Critic(spec.state_dim, list(train.hidden), train.layer_norm)
-        self.critic_optim = torch.optim.Adam(self.critic.parameters(), lr=train.critic_lr, eps=train.opti_eps)
+        self.critic_optim = adam(self.critic, train.critic_lr, train.opti_eps)
         self.value_norm = ValueNorm(enabled=bool(train.value_norm))
 
     # ---- the algorithm's own part ---------------------------------------------------------------
