@@ -176,11 +176,12 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
     "matmul" is a floor that no implementation of the same update on this machine gets under.
 
     With train.layer_norm, "layer_norm" counts PyTorch's LayerNorm kernels as the update runs them: the
-    input's once per network and update (its batch is normalised once, `prepare_input`), every hidden
-    one forward and backward per step and forward in the closing pass. "rollout_layer_norm" counts the
-    rollout's: per environment step, the stacked actors' and the critic's, forward. Warm kernels in a
-    loop run faster than between physics steps, so both are floors of what HARL's feature normalisation
-    costs with the kernels this machine has. "composed_layer_norm" is the same update count with a
+    actors' input one once per agent and update (`GaussianActor.prepared`), the critic's forward and
+    backward per step, every hidden one forward and backward per step and forward in the actors' closing
+    pass. "rollout_layer_norm" counts the rollout's: the stacked actors' forward per environment step,
+    and the critic's forward once over the rollout's states. Warm kernels in a loop run faster than
+    between physics steps, so both are floors of what HARL's feature normalisation costs with the
+    kernels this machine has. "composed_layer_norm" is the same update count with a
     LayerNorm built from PyTorch's elementwise and reduction ops (autograd's backward): the other way
     PyTorch offers to compute it.
     """
@@ -189,7 +190,9 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
     products: Counter[tuple[str, int, int, int]] = Counter()
     norms: Counter[tuple[str, int, int]] = Counter()
 
-    def count_net(sizes: list[int], n_nets: int, steps: int, minibatches: int, closing: bool) -> None:
+    def count_net(
+        sizes: list[int], n_nets: int, steps: int, minibatches: int, closing: bool, prepared: bool
+    ) -> None:
         rows, updates = batch // minibatches, n_nets * steps * minibatches
         for k, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
             products[("forward", rows, fan_in, fan_out)] += updates
@@ -200,17 +203,31 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
                 products[("forward", batch, fan_in, fan_out)] += n_nets
             if not train.layer_norm:
                 continue
-            if k == 0:  # before the first layer: normalised once per update
+            if k == 0 and prepared:  # before the first layer, normalised once per update
                 norms[("forward", batch, fan_in)] += n_nets
+            elif k == 0:  # before the first layer, its weights' gradient every step
+                norms[("step", rows, fan_in)] += updates
             else:  # after every hidden layer
                 norms[("step_through", rows, fan_in)] += updates
                 norms[("forward", batch, fan_in)] += n_nets if closing else 0
 
     hidden = list(train.hidden)
     count_net(
-        [spec.obs_dim, *hidden, spec.act_dim], spec.n_agents, train.ppo_epochs, train.num_minibatches, True
+        [spec.obs_dim, *hidden, spec.act_dim],
+        spec.n_agents,
+        train.ppo_epochs,
+        train.num_minibatches,
+        closing=True,
+        prepared=True,
     )
-    count_net([spec.state_dim, *hidden, 1], 1, train.critic_epochs, train.critic_num_minibatches, False)
+    count_net(
+        [spec.state_dim, *hidden, 1],
+        1,
+        train.critic_epochs,
+        train.critic_num_minibatches,
+        closing=False,
+        prepared=False,
+    )
     floors = {"matmul": sum(count * time_matmul(*shape, reps) for shape, count in products.items())}
     if train.layer_norm:
         floors["layer_norm"] = sum(count * time_layer_norm(*shape, reps) for shape, count in norms.items())
@@ -220,8 +237,10 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
         per_step = sum(
             time_layer_norm_inference((spec.n_agents, train.n_envs, d), reps) for d in [spec.obs_dim, *hidden]
         )
-        per_step += sum(time_layer_norm_inference((train.n_envs, d), reps) for d in [spec.state_dim, *hidden])
-        floors["rollout_layer_norm"] = train.rollout_steps * per_step
+        values = sum(
+            time_layer_norm_inference((batch + train.n_envs, d), reps) for d in [spec.state_dim, *hidden]
+        )
+        floors["rollout_layer_norm"] = train.rollout_steps * per_step + values
     return floors
 
 

@@ -90,13 +90,30 @@ class GaussianActor(nn.Module):
         return self.mean_net(obs)
 
     def prepared(self, obs: Tensor) -> Tensor:
-        """obs as `mean_of_prepared` takes them (`prepare_input`). An update prepares its batch once for all
-        its epochs: the observations do not change within it."""
-        return prepare_input(self.mean_net, obs)
+        """obs as `mean_of_prepared` takes them: each row normalised (no gradient) when the network starts
+        with a LayerNorm (HARL's feature normalisation), else obs itself. An update prepares its batch once
+        for all its epochs: the observations do not change within it."""
+        first = self.mean_net[0]
+        if not isinstance(first, nn.LayerNorm):
+            return obs
+        with torch.no_grad():
+            return nn.functional.layer_norm(obs, first.normalized_shape, eps=first.eps)
 
     def mean_of_prepared(self, prepared: Tensor) -> Tensor:
-        """The action mean from `prepared(obs)`: forward(obs) bit for bit, with a cheaper backward pass."""
-        return forward_prepared(self.mean_net, prepared)
+        """The action mean from `prepared(obs)`: forward(obs) bit for bit, with a cheaper backward pass.
+
+        Through the modules, the input LayerNorm's weights make autograd carry the gradient back through
+        the first Linear layer (one [batch, out] x [out, in] product per step) and through the LayerNorm
+        kernel; `_NormalisedInputLayer` takes all four parameters' gradients from one product instead.
+        """
+        net = self.mean_net
+        if not isinstance(net[0], nn.LayerNorm):
+            return net(prepared)
+        norm, linear, *rest = net  # mlp(): the input LayerNorm is followed by a Linear layer
+        h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
+        for module in rest:
+            h = module(h)
+        return h
 
     def log_prob_of_prepared(self, prepared: Tensor, actions: Tensor) -> Tensor:
         """log_prob(obs, actions) from `prepared(obs)`, bit for bit."""
@@ -116,32 +133,6 @@ class GaussianActor(nn.Module):
 
     def linear_layers(self) -> list[nn.Linear]:
         return [m for m in self.mean_net if isinstance(m, nn.Linear)]
-
-
-def prepare_input(net: nn.Sequential, x: Tensor) -> Tensor:
-    """x as `forward_prepared` takes it: each row normalised (no gradient) when `net` (an `mlp()`) starts
-    with a LayerNorm (HARL's feature normalisation), else x itself."""
-    first = net[0]
-    if not isinstance(first, nn.LayerNorm):
-        return x
-    with torch.no_grad():
-        return nn.functional.layer_norm(x, first.normalized_shape, eps=first.eps)
-
-
-def forward_prepared(net: nn.Sequential, prepared: Tensor) -> Tensor:
-    """net(x) from `prepare_input(net, x)`, bit for bit, with a cheaper backward pass.
-
-    Through the modules, the input LayerNorm's weights make autograd carry the gradient back through the
-    first Linear layer (one [batch, out] x [out, in] product per step) and through the LayerNorm kernel;
-    `_NormalisedInputLayer` takes all four parameters' gradients from one product instead.
-    """
-    if not isinstance(net[0], nn.LayerNorm):
-        return net(prepared)
-    norm, linear, *rest = net  # mlp(): the input LayerNorm is followed by a Linear layer
-    h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
-    for module in rest:
-        h = module(h)
-    return h
 
 
 class _NormalisedInputLayer(torch.autograd.Function):
@@ -309,14 +300,6 @@ class Critic(nn.Module):
 
     def forward(self, state: Tensor) -> Tensor:
         return self.net(state).squeeze(-1)
-
-    def prepared(self, state: Tensor) -> Tensor:
-        """state as `value_of_prepared` takes it (`prepare_input`): once per update, for all its epochs."""
-        return prepare_input(self.net, state)
-
-    def value_of_prepared(self, prepared: Tensor) -> Tensor:
-        """forward(state) from `prepared(state)`, bit for bit, with a cheaper backward pass."""
-        return forward_prepared(self.net, prepared).squeeze(-1)
 
 
 class ValueNorm(nn.Module):

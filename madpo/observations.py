@@ -16,19 +16,12 @@ import torch
 def standardize_rows(x: np.ndarray) -> np.ndarray:
     """Each row z-scored over its own entries, as HARL's MaMuJoCo wrapper does to every observation and state.
 
-    The population std, as HARL's np.std; a constant row becomes zeros instead of HARL's NaN. The
-    row means are products with a vector of 1/n: BLAS takes them faster than numpy's reductions over
-    short rows (the rollout standardises every step), and they equal np.mean's and np.std's to rounding
-    (tests/test_presets.py).
+    np.std (population) as HARL; a constant row (std 0) becomes zeros instead of HARL's NaN.
     """
     x = np.asarray(x, dtype=np.float64)
-    weights = np.full(x.shape[-1], 1.0 / x.shape[-1])
-    mean = (x @ weights)[..., None]
-    centred = x - mean
-    std = np.sqrt(np.square(centred) @ weights)[..., None]
-    # a constant row's mean can be off by rounding, leaving a std of that rounding: not a spread
-    spread = std > 1e-12 * np.abs(mean)
-    return np.divide(centred, std, out=np.zeros_like(centred), where=spread)
+    centred = x - x.mean(axis=-1, keepdims=True)
+    std = centred.std(axis=-1, keepdims=True)
+    return np.divide(centred, std, out=np.zeros_like(centred), where=std > 0)
 
 
 def _unchanged(x: np.ndarray) -> np.ndarray:

@@ -99,24 +99,24 @@ def test_mappo_shares_one_actor() -> None:
     assert len(algo.state_dict()["actors"]) == 1
 
 
-def test_the_fused_adam_takes_the_default_adams_steps() -> None:
-    # every network's optimiser is PyTorch's fused Adam: the same update as the default path, to rounding
+def test_the_multi_tensor_adam_takes_the_default_adams_steps_bit_for_bit() -> None:
+    # every network's optimiser is PyTorch's foreach Adam: the default per-tensor path's update exactly
     from madpo.algos.base import adam
     from madpo.nets import GaussianActor
 
     torch.manual_seed(0)
     actor = GaussianActor(23, 1, [64, 64], 0.5, 0.01, layer_norm=True, std_mode="sigmoid")
     twin, before = copy.deepcopy(actor), copy.deepcopy(actor)
-    fused, default = adam(actor, 5e-4, 1e-5), torch.optim.Adam(twin.parameters(), lr=5e-4, eps=1e-5)
-    assert fused.param_groups[0]["fused"]
+    foreach = adam(actor, 5e-4, 1e-5)
+    default = torch.optim.Adam(twin.parameters(), lr=5e-4, eps=1e-5, foreach=False)
+    assert foreach.param_groups[0]["foreach"]
     g = torch.Generator().manual_seed(1)
     for _ in range(20):
         for p, q in zip(actor.parameters(), twin.parameters(), strict=True):
             p.grad = torch.randn(p.shape, generator=g)
             q.grad = p.grad.clone()
-        fused.step()
+        foreach.step()
         default.step()
-    moved = [(p - q).abs().max().item() for p, q in zip(actor.parameters(), twin.parameters(), strict=True)]
-    assert max(moved) < 1e-6
+    assert all(torch.equal(p, q) for p, q in zip(actor.parameters(), twin.parameters(), strict=True))
     steps = [(p - q).abs().max().item() for p, q in zip(actor.parameters(), before.parameters(), strict=True)]
     assert min(steps) > 1e-4  # every parameter moved: the comparison above is not of two idle optimisers

@@ -78,7 +78,7 @@ def test_input_layer_norm_makes_the_actor_and_critic_blind_to_the_scale_and_offs
             assert same == layer_norm
 
 
-def random_affine(actor: torch.nn.Module, seed: int) -> None:
+def random_affine(actor: GaussianActor, seed: int) -> None:
     """Move every parameter off its init, so stacking must keep each agent's own LayerNorm affine."""
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
@@ -128,27 +128,6 @@ def test_a_prepared_batch_gives_the_modules_means_bit_for_bit_and_their_gradient
     found = torch.autograd.grad((folded * weights64).sum(), list(double.mean_net.parameters()))
     for a, b in zip(found, expected, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
-
-
-def test_the_critic_takes_a_prepared_batch_as_the_actors_do() -> None:
-    # the critic's update normalises the states once too: values bit for bit, gradients as autograd's
-    torch.manual_seed(5)
-    critic = Critic(17, [32, 32], layer_norm=True).double()
-    random_affine(critic, seed=6)
-    state = torch.randn(400, 17, dtype=torch.float64) * 2 - 1
-    weights = torch.randn(400, dtype=torch.float64)
-    prepared = critic.prepared(state)
-    assert prepared is not state and not prepared.requires_grad
-    values = critic.value_of_prepared(prepared)
-    assert values.shape == (400,) and torch.equal(values, critic(state))
-    params = list(critic.parameters())
-    expected = torch.autograd.grad((critic(state) * weights).sum(), params)
-    found = torch.autograd.grad((values * weights).sum(), params)
-    for a, b in zip(found, expected, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
-    plain, state32 = Critic(17, [8], layer_norm=False), state.float()
-    assert plain.prepared(state32) is state32  # nothing to normalise
-    assert torch.equal(plain.value_of_prepared(state32), plain(state32))
 
 
 def test_stacked_actors_keep_a_snapshot_and_accept_a_shared_actor() -> None:

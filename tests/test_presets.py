@@ -108,19 +108,6 @@ def test_standardised_observations_and_state_have_zero_mean_and_unit_std_per_row
         assert np.array_equal(standardize_rows(np.full((2, width), value)), np.zeros((2, width)))
 
 
-@pytest.mark.parametrize("shape", [(6, 20, 23), (20, 17), (3, 5, 365), (1, 2)])
-def test_standardising_rows_agrees_with_numpy_mean_and_std(shape: tuple[int, ...]) -> None:
-    rng = np.random.default_rng(len(shape))
-    for scale, offset in ((1.0, 0.0), (1e-3, 50.0), (300.0, -7.0)):
-        x = (rng.standard_normal(shape) * scale + offset).astype(np.float32)
-        x64 = x.astype(np.float64)
-        centred = x64 - x64.mean(-1, keepdims=True)
-        expected = centred / centred.std(-1, keepdims=True)
-        # either mean is off by rounding of |offset|, which the division by the std magnifies
-        tolerance = 1e-13 * (1.0 + abs(offset) / scale)
-        np.testing.assert_allclose(standardize_rows(x), expected, rtol=1e-11, atol=tolerance)
-
-
 def test_reading_a_config_does_not_import_torch() -> None:
     import subprocess
     import sys

@@ -79,10 +79,11 @@ def check_finite(value: Tensor, quantity: str) -> None:
 
 
 def adam(module: nn.Module, lr: float, eps: float) -> torch.optim.Adam:
-    """Adam over `module`'s parameters, as PyTorch's fused kernel: one pass per parameter tensor where the
-    default CPU path makes about ten, a few times faster on the small tensors of these networks (HARL's
-    LayerNorms add 2 per layer). It rounds differently from the default path (~1e-8 after 20 steps)."""
-    return torch.optim.Adam(module.parameters(), lr=lr, eps=eps, fused=True)
+    """Adam over `module`'s parameters in PyTorch's multi-tensor (foreach) form: each step is a few calls
+    over all the parameter tensors instead of a few per tensor, which the many small tensors of these
+    networks make a third faster on CPU (HARL's LayerNorms add two per layer), and it gives the
+    per-tensor path's results bit for bit. (The fused kernel is faster again but rounds differently.)"""
+    return torch.optim.Adam(module.parameters(), lr=lr, eps=eps, foreach=True)
 
 
 def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
@@ -288,10 +289,9 @@ class Algorithm:
         self.value_norm.update(batch.returns)
         targets = self.value_norm.normalize(batch.returns)
         stats = Stats()
-        inputs = self.critic.prepared(batch.state)  # once: the states do not change within the update
         for _ in range(train.critic_epochs):
             for mb in self.minibatches(targets.shape[0], train.critic_num_minibatches):
-                values, old = self.critic.value_of_prepared(inputs[mb]), batch.value_preds[mb]
+                values, old = self.critic(batch.state[mb]), batch.value_preds[mb]
                 clipped = old + (values - old).clamp(-train.clip, train.clip)
                 loss = torch.max(
                     nn.functional.huber_loss(values, targets[mb], reduction="none", delta=train.huber_delta),
