@@ -17,10 +17,11 @@ where the rollout's episode ended), and "HAPPO trainer / raw physics" is the tra
 second over raw physics' (goals: >= 0.5 on HalfCheetah-6x1 and Humanoid-17x1, >= 0.8 on Ant-4x2); HATRPO /
 HAPPO pooled has the goal <= 2.0 on Walker2d-6x1 and Humanoid-17x1. Beside the trainer's ratio: the
 matrix products of HAPPO's update timed alone at their shapes (MKL's), and the ceiling they leave the
-ratio, which no implementation of the same update on the machine can pass; and the update's LayerNorm
-kernels timed alone. The HARL preset's cost (goal <= 1.10) is read at equal physics, (preset iteration -
-its raw physics + plain's raw physics) / plain iteration, since the two presets' policies drive different
-trajectories; the wall ratio as measured is printed beside it. `--algorithms hatrpo,madpo` runs only
+ratio, which no implementation of the same update on the machine can pass; and the LayerNorm kernels of
+the update and the rollout timed alone, with the preset's cost they would leave on their own. The HARL
+preset's cost (goal <= 1.10) is read at equal physics, (preset iteration - its raw physics + plain's raw
+physics) / plain iteration, since the two presets' policies drive different trajectories; the wall ratio
+as measured is printed beside it. `--algorithms hatrpo,madpo` runs only
 those beside HAPPO (and HAPPO under preset=plain). Results go to results/bench/train.json.
 """
 
@@ -103,7 +104,7 @@ def bench_scenario(
                 if replay is not None:
                     times["raw"].append(raw)
         evaluation = time_evaluation(*runs["happo"][:3])
-        floors = update_kernel_floors(runs["happo"][0], runs["happo"][2])
+        floors = kernel_floors(runs["happo"][0], runs["happo"][2])
     finally:
         for _, venv, _, _, _ in runs.values():
             venv.close()
@@ -165,9 +166,9 @@ def own_work(row: dict[str, float]) -> float:
     return row["iteration_cpu_s"] - row["raw_physics_cpu_s"]
 
 
-def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
-    """Seconds that the matrix products, and the LayerNorms, of one HAPPO iteration take alone, each kernel
-    timed here at its shape.
+def kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
+    """Seconds that the matrix products of one HAPPO update, and the LayerNorms of one HAPPO iteration,
+    take alone, each kernel timed here at its shape.
 
     Per gradient step of each agent's actor and of the critic (Linear layers of train.hidden): the
     forward product of every layer, the weight-gradient product of every layer, and the input-gradient
@@ -181,9 +182,9 @@ def update_kernel_floors(cfg, algo, reps: int = 5) -> dict[str, float]:
     pass. "rollout_layer_norm" counts the rollout's: the stacked actors' forward per environment step,
     and the critic's forward once over the rollout's states. Warm kernels in a loop run faster than
     between physics steps, so both are floors of what HARL's feature normalisation costs with the
-    kernels this machine has. "composed_layer_norm" is the same update count with a
-    LayerNorm built from PyTorch's elementwise and reduction ops (autograd's backward): the other way
-    PyTorch offers to compute it.
+    kernels this machine has. "composed_layer_norm" is the same update count with a LayerNorm built from
+    PyTorch's elementwise and reduction ops (autograd's backward): the other way PyTorch offers to
+    compute it.
     """
     spec, train = algo.spec, cfg.train
     batch = train.n_envs * train.rollout_steps
@@ -264,8 +265,9 @@ def time_matmul(kind: str, rows: int, fan_in: int, fan_out: int, reps: int) -> f
 
 
 def time_layer_norm(kind: str, rows: int, dim: int, reps: int, norm=None) -> float:
-    """Best seconds of one LayerNorm in an update: its forward alone, or forward and backward through it
-    (kind "step_through"). `norm` replaces PyTorch's kernel (torch.nn.functional.layer_norm's arguments)."""
+    """Best seconds of one LayerNorm in an update: its forward alone (kind "forward"), forward and backward
+    to its weights only ("step"), or also to its input ("step_through"). `norm` replaces PyTorch's kernel
+    (it takes torch.nn.functional.layer_norm's arguments)."""
     norm = norm or torch.nn.functional.layer_norm
     x = torch.randn(rows, dim, requires_grad=kind == "step_through")
     weight, bias = torch.ones(dim, requires_grad=True), torch.zeros(dim, requires_grad=True)
@@ -494,11 +496,13 @@ def main() -> None:
     }
     print()
     for name, check in checks.items():
-        ceiling = f"; the matrix products' ceiling here {check['ceiling']:.2f}" if "ceiling" in check else ""
+        bound = ""
+        if "ceiling" in check:
+            bound = f"; the matrix products' ceiling here {check['ceiling']:.2f}"
         if "floor" in check:
-            ceiling = f"; PyTorch's LayerNorm kernels alone put it at {check['floor']:.2f} or more"
+            bound = f"; PyTorch's LayerNorm kernels alone put it at {check['floor']:.2f} or more"
         verdict = "met" if check["met"] else "NOT met"
-        print(f"goal {name}: {check['value']:.2f} ({check['goal']}): {verdict}{ceiling}")
+        print(f"goal {name}: {check['value']:.2f} ({check['goal']}): {verdict}{bound}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "results": results,

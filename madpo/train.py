@@ -122,12 +122,12 @@ class Collector:
             buf.log_probs.copy_(gaussian_log_prob(buf.actions, buf.means, policy.log_std.unsqueeze(1)))
             visited = buf.state.reshape(-1, buf.state.shape[-1])
             values = algo.critic(torch.cat([visited, self.state, *(final for _, _, final in truncations)]))
-            buf.values.copy_(values[: visited.shape[0]].reshape(buf.values.shape))
-            buf.last_values.copy_(values[visited.shape[0] : visited.shape[0] + n_envs])
-            start = visited.shape[0] + n_envs
-            for t, cut_envs, _ in truncations:
-                buf.truncation_values[t, cut_envs] = values[start : start + len(cut_envs)]
-                start += len(cut_envs)
+            sizes = [visited.shape[0], n_envs, *(len(cut_envs) for _, cut_envs, _ in truncations)]
+            of_visited, of_last, *of_finals = values.split(sizes)
+            buf.values.copy_(of_visited.reshape(buf.values.shape))
+            buf.last_values.copy_(of_last)
+            for (t, cut_envs, _), of_final in zip(truncations, of_finals, strict=True):
+                buf.truncation_values[t, cut_envs] = of_final
         return episodes
 
     def state_dict(self) -> dict[str, Any]:

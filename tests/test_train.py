@@ -217,19 +217,13 @@ def test_the_rollout_values_and_log_densities_equal_one_call_per_step() -> None:
     # A product over all the rollout's rows may round differently from one over a step's 2 rows.
     cfg = compose_config(["algo=happo", "env=HalfCheetah-6x1", "env.max_episode_steps=7", *TINY[:3]])
     venv, algo, collector = build(cfg)
-    finals: list[tuple[int, torch.Tensor, torch.Tensor]] = []
+    results = []  # every step's result, in order
     step = venv.step
 
     def recording_step(actions):
-        result = step(actions)
-        cut = np.flatnonzero(result.truncated & ~result.terminated)
-        if cut.size:
-            final = torch.from_numpy(standardize_rows(result.final_state[cut]).astype(np.float32))
-            finals.append((steps_taken[0], torch.from_numpy(cut), final))
-        steps_taken[0] += 1
-        return result
+        results.append(step(actions))
+        return results[-1]
 
-    steps_taken = [0]
     try:
         venv.step = recording_step
         collector.set_current(*venv.reset())
@@ -243,10 +237,15 @@ def test_the_rollout_values_and_log_densities_equal_one_call_per_step() -> None:
             expected = gaussian_log_prob(buf.actions[:, t], policy.mean(buf.obs[:, t]), policy.log_std)
             assert torch.equal(buf.log_probs[:, t], expected)
         close(buf.last_values, algo.critic(collector.state))
-        assert len(finals) == buf.steps // 7
         bootstrapped = torch.zeros_like(buf.truncation_values)
-        for t, envs, final in finals:
-            bootstrapped[t, envs] = algo.critic(final)
+        truncated_steps = 0
+        for t, result in enumerate(results):
+            cut = np.flatnonzero(result.truncated & ~result.terminated)
+            if cut.size:
+                final = torch.from_numpy(standardize_rows(result.final_state[cut]).astype(np.float32))
+                bootstrapped[t, torch.from_numpy(cut)] = algo.critic(final)
+                truncated_steps += 1
+        assert truncated_steps == buf.steps // 7
         close(buf.truncation_values, bootstrapped)
         assert bool((bootstrapped != 0).any())
 
