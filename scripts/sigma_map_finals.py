@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/sigma_map_finals.py [--results-dir results] [--out FILE.csv]
 
-Each run's final score is the report's own (`harness.report.load.final_score`, metric train: the mean
+Each run's final score is the report's own (`harness.report.curves.final_score`, metric train: the mean
 training return over the last 10 % of the sweep's 3e5 steps); prints the mean and per-seed values per
 scenario and sigma as the Markdown table of docs/results/sigma_map/README.md.
 """
@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.report import load
+from harness.report.curves import FINAL_WINDOW, final_score, return_curves
+from harness.report.runs import load_sweeps
 
 SIGMAS = (0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 SCENARIOS = ("HalfCheetah-6x1", "Walker2d-6x1", "Ant-4x2")
@@ -27,12 +28,12 @@ def main() -> None:
     parser.add_argument("--results-dir", type=Path, default=Path("results"))
     parser.add_argument("--out", type=Path, default=Path("docs/results/sigma_map/final_returns.csv"))
     args = parser.parse_args()
-    data = load.load_sweeps(args.results_dir, ["sigma_map"])
+    data = load_sweeps(args.results_dir, ["sigma_map"])
     finals: dict[tuple[str, object], list[tuple[int, float]]] = {}
-    for curve in load.return_curves(data, "train").values():
+    for curve in return_curves(data, "train").values():
         run = curve.run
         arm = run.variant_overrides.get("algo.sigma", "HAPPO") if run.algorithm == "madpo" else "HAPPO"
-        finals.setdefault((run.scenario, arm), []).append((run.seed, load.final_score(curve, STEPS, 0.1)))
+        finals.setdefault((run.scenario, arm), []).append((run.seed, final_score(curve, STEPS, FINAL_WINDOW)))
     print("| scenario | σ = 0.3 | 1 | 3 | 10 | 30 | 100 | 300 | 1000 | HAPPO |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for scenario in SCENARIOS:

@@ -10,8 +10,10 @@ import pandas as pd
 import pytest
 from synthetic_sweeps import STEPS_PER_ITERATION, write_run
 
-from harness.report import load, normalize
-from harness.report.load import Curve, RunRecord
+from harness.report import curves, normalize
+from harness.report import runs as discovery
+from harness.report.curves import Curve
+from harness.report.runs import ReportDataError, RunRecord, load_sweeps
 
 
 def _run(cell: str = "c") -> RunRecord:
@@ -22,10 +24,10 @@ def test_tidy_table_has_every_record_and_identity(tmp_path: Path) -> None:
     sweep = tmp_path / "results" / "main"
     write_run(sweep, "madpo", "Ant-2x4", 1, 12, overrides={"algo.lam": 0.2})
     write_run(sweep, "happo", "Ant-2x4", 2, 9)
-    data = load.load_sweeps(tmp_path / "results", ["main"])
+    data = load_sweeps(tmp_path / "results", ["main"])
     tidy = data.tidy
-    assert tuple(tidy.columns) == load.TIDY_COLUMNS
-    returns = tidy[tidy["metric"] == load.RETURN_METRIC]
+    assert tuple(tidy.columns) == curves.TIDY_COLUMNS
+    returns = tidy[tidy["metric"] == curves.RETURN_METRIC]
     assert returns.groupby("algorithm", observed=True).size().to_dict() == {"happo": 9, "madpo": 12}
     madpo = returns[returns["algorithm"] == "madpo"]
     assert set(madpo["overrides"]) == {json.dumps({"algo.lam": 0.2})}
@@ -41,9 +43,9 @@ def test_tidy_table_has_every_record_and_identity(tmp_path: Path) -> None:
 def test_align_interpolates_inside_each_run_and_never_extrapolates() -> None:
     short = Curve(_run("a"), np.array([0.0, 10.0, 20.0]), np.array([0.0, 10.0, 40.0]), 20.0)
     late = Curve(_run("b"), np.array([10.0, 40.0]), np.array([1.0, 4.0]), 40.0)
-    grid = load.step_grid([short, late], 5)
+    grid = curves.step_grid([short, late], 5)
     np.testing.assert_allclose(grid, [0, 10, 20, 30, 40])
-    aligned = load.align([short, late], grid)
+    aligned = curves.align([short, late], grid)
     np.testing.assert_allclose(aligned[0, :3], [0, 10, 40])
     assert np.isnan(aligned[0, 3:]).all()  # the short run ends at 20
     assert np.isnan(aligned[1, 0]) and aligned[1, 2] == pytest.approx(2.0)
@@ -55,7 +57,7 @@ def test_a_run_keeps_its_last_episode_return_up_to_its_last_logged_step() -> Non
     finished = Curve(_run("a"), np.array([0.0, 10.0, 30.0]), np.array([0.0, 10.0, 30.0]), 40.0)
     stopped = Curve(_run("b"), np.array([0.0, 10.0]), np.array([1.0, 2.0]), 20.0)
     grid = np.array([0.0, 10.0, 20.0, 30.0, 40.0, 50.0])
-    aligned = load.align([finished, stopped], grid)
+    aligned = curves.align([finished, stopped], grid)
     np.testing.assert_allclose(aligned[0, :5], [0, 10, 20, 30, 30])
     assert np.isnan(aligned[0, 5])  # beyond what the run logged
     np.testing.assert_allclose(aligned[1, :3], [1, 2, 2])
@@ -65,13 +67,13 @@ def test_a_run_keeps_its_last_episode_return_up_to_its_last_logged_step() -> Non
 def test_final_score_needs_the_end_and_averages_the_last_tenth() -> None:
     steps = np.arange(1, 101) * 100.0
     done = Curve(_run(), steps, np.arange(100.0), 10_000.0)
-    assert load.final_score(done, 10_000.0, 0.1) == pytest.approx(np.mean(np.arange(89.0, 100.0)))
+    assert curves.final_score(done, 10_000.0, 0.1) == pytest.approx(np.mean(np.arange(89.0, 100.0)))
     stopped = Curve(_run(), steps[:60], np.arange(60.0), 6_000.0)
-    assert np.isnan(load.final_score(stopped, 10_000.0, 0.1))
+    assert np.isnan(curves.final_score(stopped, 10_000.0, 0.1))
     # Episodes end rarely: a run that logged up to the end but whose last episode ended earlier is finished,
     # and scores its latest episodes.
     sparse = Curve(_run(), steps[:60], np.arange(60.0), 10_000.0)
-    assert load.final_score(sparse, 10_000.0, 0.1) == 59.0
+    assert curves.final_score(sparse, 10_000.0, 0.1) == 59.0
 
 
 def test_reference_normalisation_uses_the_versioned_file(tmp_path: Path) -> None:
@@ -103,11 +105,11 @@ def test_truncated_log_gives_its_complete_part(tmp_path: Path) -> None:
     cell = write_run(sweep, "happo", "Ant-2x4", 1, 100, close=False, status="running", flush_every=10)
     log = cell / "run.mcap"
     log.write_bytes(log.read_bytes()[: int(log.stat().st_size * 0.7)])  # a writer killed mid-file
-    data = load.load_sweeps(tmp_path / "results", [])
+    data = load_sweeps(tmp_path / "results", [])
     (run,) = data.runs
     assert not run.log_complete and run.problem
     assert len(data.problems) == 1 and "recovered" in data.problems[0]
-    curve = load.return_curves(data, "train")[run.key]
+    curve = curves.return_curves(data, "train")[run.key]
     assert 0 < len(curve.steps) < 100
     np.testing.assert_array_equal(curve.steps, np.arange(1, len(curve.steps) + 1) * STEPS_PER_ITERATION)
     assert any("status running; its partial log is used" in line for line in data.missing)
@@ -123,7 +125,7 @@ def test_missing_cells_are_listed(tmp_path: Path) -> None:
             {"cell_id": "pending_cell", "algo": "madpo", "env": "Ant-2x4", "seed": 3, "status": "pending"}
         )
     )
-    data = load.load_sweeps(tmp_path / "results", ["main"])
+    data = load_sweeps(tmp_path / "results", ["main"])
     assert len(data.runs) == 2
     assert data.missing == ["main/pending_cell (madpo, Ant-2x4, seed 3): status pending, no log"]
 
@@ -136,14 +138,14 @@ def test_bad_state_is_one_line_error(tmp_path: Path, state: str, message: str) -
     cell = tmp_path / "results" / "main" / "cell"
     cell.mkdir(parents=True)
     (cell / "state.json").write_text(state)
-    with pytest.raises(load.ReportDataError, match=message):
-        load.load_sweeps(tmp_path / "results", ["main"])
+    with pytest.raises(ReportDataError, match=message):
+        load_sweeps(tmp_path / "results", ["main"])
 
 
 def test_unknown_sweep_names_the_known_ones(tmp_path: Path) -> None:
     (tmp_path / "results" / "smoke").mkdir(parents=True)
-    with pytest.raises(load.ReportDataError, match="sweep 'nope' not found.*smoke"):
-        load.load_sweeps(tmp_path / "results", ["nope"])
+    with pytest.raises(ReportDataError, match="sweep 'nope' not found.*smoke"):
+        load_sweeps(tmp_path / "results", ["nope"])
 
 
 def test_cells_of_the_sweep_grid_that_never_started_are_missing(tmp_path: Path) -> None:
@@ -151,7 +153,7 @@ def test_cells_of_the_sweep_grid_that_never_started_are_missing(tmp_path: Path) 
     done = write_run(sweep, "happo", "Ant-2x4", 1, 5)
     (sweep / "grid.json").write_text(json.dumps({"cells": [done.name, "madpo_Ant-2x4_s1_abc"]}))
     stale = write_run(sweep, "happo", "Ant-2x4", 2, 5)  # from an earlier expansion of the sweep
-    data = load.load_sweeps(tmp_path / "results", ["main"])
+    data = load_sweeps(tmp_path / "results", ["main"])
     assert data.missing == ["main/madpo_Ant-2x4_s1_abc: in the sweep's grid, never started"]
     assert [r.cell for r in data.runs] == [done.name]
     assert data.left_out == [
@@ -163,7 +165,7 @@ def test_cells_of_the_sweep_grid_that_never_started_are_missing(tmp_path: Path) 
 def test_a_cell_in_two_sweeps_counts_once(tmp_path: Path) -> None:
     for sweep in ("a", "b"):
         write_run(tmp_path / "results" / sweep, "happo", "Ant-2x4", 1, 5)
-    data = load.load_sweeps(tmp_path / "results", [])
+    data = load_sweeps(tmp_path / "results", [])
     assert [r.key for r in data.runs] == ["a/happo_Ant-2x4_s1"]
     assert data.left_out == ["b/happo_Ant-2x4_s1: the same cell as a/happo_Ant-2x4_s1; counted once"]
     assert data.tidy["sweep"].unique().tolist() == ["a"]
@@ -173,7 +175,7 @@ def test_sweep_wide_overrides_are_not_variants(tmp_path: Path) -> None:
     sweep = tmp_path / "results" / "smoke"
     write_run(sweep, "happo", "Ant-2x4", 1, 5, overrides={"train.n_envs": 4})
     write_run(sweep, "madpo", "Ant-2x4", 1, 5, overrides={"train.n_envs": 4, "algo.lam": 0.2})
-    runs = {r.algorithm: r for r in load.load_sweeps(tmp_path / "results", []).runs}
+    runs = {r.algorithm: r for r in load_sweeps(tmp_path / "results", []).runs}
     assert runs["happo"].variant_overrides == {}
     assert runs["madpo"].variant_overrides == {"algo.lam": 0.2}
 
@@ -181,10 +183,10 @@ def test_sweep_wide_overrides_are_not_variants(tmp_path: Path) -> None:
 def test_parallel_reading_gives_the_same_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     for seed in (1, 2, 3, 4):
         write_run(tmp_path / "results" / "main", "happo", "Ant-2x4", seed, 6)
-    serial = load.load_sweeps(tmp_path / "results", [])
-    monkeypatch.setattr(load, "PARALLEL_MIN_CELLS", 1)
-    monkeypatch.setattr(load.os, "cpu_count", lambda: 2)
-    parallel = load.load_sweeps(tmp_path / "results", [])
+    serial = load_sweeps(tmp_path / "results", [])
+    monkeypatch.setattr(discovery, "PARALLEL_MIN_CELLS", 1)
+    monkeypatch.setattr(discovery.os, "cpu_count", lambda: 2)
+    parallel = load_sweeps(tmp_path / "results", [])
     assert [r.key for r in parallel.runs] == [r.key for r in serial.runs]
     pd.testing.assert_frame_equal(parallel.tidy, serial.tidy)
 
@@ -192,23 +194,24 @@ def test_parallel_reading_gives_the_same_table(tmp_path: Path, monkeypatch: pyte
 def test_evaluation_curves_are_the_eval_records_and_a_final_score_is_the_last_one(tmp_path: Path) -> None:
     sweep = tmp_path / "results" / "main"
     write_run(sweep, "happo", "Ant-2x4", 1, 12, eval_interval=5)
-    data = load.load_sweeps(tmp_path / "results", [])
+    data = load_sweeps(tmp_path / "results", [])
     (run,) = data.runs
-    evaluation, training = load.return_curves(data)[run.key], load.return_curves(data, "train")[run.key]
+    evaluation, training = curves.return_curves(data)[run.key], curves.return_curves(data, "train")[run.key]
     assert evaluation.metric == "eval" and training.metric == "train"
     # evaluations after iterations 0, 5, 10 and the last (11); training episodes after every iteration
     np.testing.assert_array_equal(evaluation.steps, np.array([1, 6, 11, 12]) * STEPS_PER_ITERATION)
     assert len(training.steps) == 12
     end = 12 * STEPS_PER_ITERATION
-    assert load.final_score(evaluation, end, 0.5) == evaluation.values[-1]
-    assert load.final_score(training, end, 0.5) == pytest.approx(training.values[5:].mean())  # steps >= 24000
+    assert curves.final_score(evaluation, end, 0.5) == evaluation.values[-1]
+    # the training episodes from step 24000 on
+    assert curves.final_score(training, end, 0.5) == pytest.approx(training.values[5:].mean())
     with pytest.raises(ValueError, match="metric must be one of eval, train"):
-        load.return_curves(data, "test")
+        curves.return_curves(data, "test")
 
 
 def test_a_run_without_evaluations_has_no_eval_curve(tmp_path: Path) -> None:
     sweep = tmp_path / "results" / "main"
     write_run(sweep, "happo", "Ant-2x4", 1, 6, eval_interval=0)
-    data = load.load_sweeps(tmp_path / "results", [])
-    assert load.return_curves(data) == {}
-    assert len(load.return_curves(data, "train")) == 1
+    data = load_sweeps(tmp_path / "results", [])
+    assert curves.return_curves(data) == {}
+    assert len(curves.return_curves(data, "train")) == 1

@@ -1,6 +1,7 @@
 """`madpo report`: the paper's figures and tables, with rliable statistics, from sweeps' run logs.
 
-load.py reads runs into a tidy table and aligns curves; stats.py bootstraps; normalize.py scores;
+runs.py finds the runs and reads them, curves.py turns their logs into a tidy table, return curves and
+final scores, references.py reads other code bases' curves; stats.py bootstraps; normalize.py scores;
 figures.py and tables.py draw and write; studies.py lists the studies; context.py holds what the sections
 share and sections/ has one module per report section; build.py runs them and writes reports/<name>/.
 """

@@ -29,11 +29,12 @@ from harness.report.context import (
     ReportOptions,
     ReportResult,
 )
+from harness.report.curves import METRICS
 from harness.report.incentive import incentive_section
-from harness.report.load import METRICS, ReportData, ReportDataError, load_sweeps
 from harness.report.marl_eval import FILE_NAME as MARL_EVAL_FILE
 from harness.report.marl_eval import MarlEvalError, write_marl_eval
 from harness.report.normalize import MODES
+from harness.report.runs import ReportData, ReportDataError, load_sweeps
 from harness.report.sections.coverage import coverage
 from harness.report.sections.curves import iqm_curves, per_task_curves
 from harness.report.sections.final_scores import final_scores

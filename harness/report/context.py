@@ -16,17 +16,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from harness.report import figures, stats, tables
+from harness.report.curves import FINAL_WINDOW, Curve, final_score, return_curves
 from harness.report.labels import arm_label, label_of, steps_label
-from harness.report.load import (
-    REFERENCE_SWEEP,
-    Curve,
-    ReportData,
-    ReportDataError,
-    RunRecord,
-    final_score,
-    reference_curves,
-    return_curves,
-)
 from harness.report.normalize import (
     REFERENCE_FILE,
     NormalizationError,
@@ -34,9 +25,10 @@ from harness.report.normalize import (
     minmax_normalizer,
     reference_normalizer,
 )
+from harness.report.references import REFERENCE_SWEEP, reference_curves
+from harness.report.runs import ReportData, ReportDataError, RunRecord
 
 GRID_POINTS = 101  # points of the common step grid every curve is interpolated onto
-FINAL_WINDOW = 0.1  # metric train: a run's final score is its mean return over the last 10 % of the steps
 # What each metric's returns are, for captions: every figure and table says which it shows.
 RETURNS = {
     "eval": "Deterministic evaluation return (each agent's mean action on environment copies of their own, "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from harness.report.load import RunRecord
+from harness.report.runs import RunRecord
 from madpo.envs.catalog import MAMUJOCO_SCENARIOS
 
 # How an arm's label names the overrides that set it apart: the paper's symbols where it has them.

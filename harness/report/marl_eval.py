@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from harness.report.load import Curve, RunRecord, align
+from harness.report.curves import Curve, align
+from harness.report.runs import RunRecord
 
 METRIC = "return"
 FILE_NAME = "marl_eval.json"

@@ -1,6 +1,6 @@
 """The studies a report can show: one MADPO setting varied while everything else is kept.
 
-load.py keeps each run's value of every studied setting from its resolved config (so runs with the
+runs.py keeps each run's value of every studied setting from its resolved config (so runs with the
 default count as the default value); the studies section draws one figure and table per study.
 """
 

@@ -10,7 +10,7 @@ import pandas as pd
 from harness.report import tables
 from harness.report.context import ReportContext
 from harness.report.labels import label_of
-from harness.report.load import RunRecord
+from harness.report.runs import RunRecord
 
 MIN_RUNS = 5  # rliable's advice and the paper's seed count: fewer runs per cell gets a warning
 

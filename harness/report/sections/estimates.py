@@ -10,7 +10,7 @@ import pandas as pd
 
 from harness.report import figures, stats
 from harness.report.context import GRID_POINTS, ReportContext
-from harness.report.load import Curve, align, step_grid
+from harness.report.curves import Curve, align, step_grid
 
 NOTE_LABEL_WIDTH = 32  # characters of a line label in a panel's note: a longer one squeezes the panels
 

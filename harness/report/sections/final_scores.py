@@ -9,8 +9,8 @@ import pandas as pd
 
 from harness.report import figures, stats, tables
 from harness.report.context import FINAL, ReportContext
+from harness.report.curves import Curve
 from harness.report.labels import ordered_tasks
-from harness.report.load import Curve
 from harness.report.sections.estimates import arm_lines, final_matrix
 
 

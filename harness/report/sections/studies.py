@@ -12,8 +12,8 @@ import pandas as pd
 
 from harness.report import figures, stats, tables
 from harness.report.context import BASELINE, FINAL_WINDOW, ReportContext
+from harness.report.curves import Curve
 from harness.report.labels import count_tasks, fmt_value, label_of, ordered_tasks
-from harness.report.load import Curve
 from harness.report.sections.estimates import by_label, curve_panel, final_matrix
 from harness.report.studies import STUDIES, Study
 

@@ -1,0 +1,280 @@
+"""Run discovery: the cells of one or more sweeps on disk, each run's identity, and the loaded report data.
+
+A run's identity (algorithm, scenario, seed, overrides) comes from its state.json, else from the log's
+"cell" metadata, else from the resolved config. Damaged or truncated logs contribute what `read_run`
+recovers, and the problem is kept (`RunRecord.problem`) so the report can say so. Each log's records
+become tidy rows in harness/report/curves.py; `load_sweeps` joins them into one ReportData.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import yaml
+
+from harness.report.curves import LogRows, log_rows, tidy_frame
+from harness.report.studies import STUDY_KEYS
+from harness.runstate import CONFIG_FILE, LOG_FILE, STATE_FILE, cell_dirs, read_grid
+
+# Override keys that name the cell rather than change the algorithm.
+IDENTITY_KEYS = frozenset({"algo", "env", "seed", "budget"})
+PARALLEL_MIN_CELLS = 16  # cells per worker process below which reading stays in-process
+
+
+class ReportDataError(ValueError):
+    """Input the report cannot use (missing sweep, unreadable state); the message is one line."""
+
+
+@dataclass
+class RunRecord:
+    """One run (cell) as found on disk."""
+
+    sweep: str
+    cell: str
+    cell_dir: Path
+    algorithm: str
+    scenario: str
+    seed: int
+    overrides: dict[str, Any]
+    status: str  # from state.json; "unknown" without one
+    has_log: bool
+    log_complete: bool
+    problem: str | None  # what was damaged in the log and what was recovered
+    params: dict[str, Any] = field(default_factory=dict)  # STUDY_KEYS values from the resolved config
+    budget_steps: int | None = None
+    shared: frozenset[str] = frozenset()  # override keys every run of the report sets to the same value
+
+    @property
+    def key(self) -> str:
+        """Unique across sweeps (a cell id is a config hash, so two sweeps can share one)."""
+        return f"{self.sweep}/{self.cell}"
+
+    @property
+    def overrides_json(self) -> str:
+        return json.dumps(self.overrides, sort_keys=True, default=str)
+
+    @property
+    def variant_overrides(self) -> dict[str, Any]:
+        """Overrides that set this run apart: not the cell's identity, nor settings every run shares, nor
+        its budget (budget.*: the report keeps budgets apart by the steps they end at)."""
+        return {
+            k: v
+            for k, v in self.overrides.items()
+            if k not in IDENTITY_KEYS and not k.startswith("budget.") and k not in self.shared
+        }
+
+
+@dataclass
+class ReportData:
+    runs: list[RunRecord]
+    tidy: pd.DataFrame
+    missing: list[str]  # one line per cell that has no usable result, and why
+    problems: list[str]  # one line per recovered (damaged or unfinished) log
+    left_out: list[str] = field(default_factory=list)  # runs on disk deliberately not used, and why
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ReportDataError(f"{path}: not readable JSON ({' '.join(str(exc).split())})") from None
+    if not isinstance(data, dict):
+        raise ReportDataError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _overrides(value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if isinstance(value, str):
+        value = json.loads(value) if value.strip() else {}
+    if isinstance(value, list):  # Hydra strings "key=value"
+        value = dict(item.split("=", 1) for item in value if "=" in item)
+    if not isinstance(value, dict):
+        raise ValueError(f"overrides must be a mapping, got {type(value).__name__}")
+    return {str(k).lstrip("+~"): v for k, v in value.items()}
+
+
+def _config_values(config: dict[str, Any]) -> tuple[dict[str, Any], int | None]:
+    params = {}
+    for key in STUDY_KEYS:
+        node: Any = config
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        if node is not None:
+            params[key] = node
+    budget = (config.get("budget") or {}).get("total_steps") if isinstance(config, dict) else None
+    return params, budget if isinstance(budget, int) else None
+
+
+def find_sweeps(results_dir: Path) -> list[str]:
+    if not results_dir.is_dir():
+        raise ReportDataError(f"results directory {results_dir} does not exist")
+    return sorted(p.name for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+def _load_config(cell_dir: Path, metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
+    text = None
+    if (cell_dir / CONFIG_FILE).exists():
+        text = (cell_dir / CONFIG_FILE).read_text()
+    elif "config" in metadata and "yaml" in metadata["config"]:
+        text = metadata["config"]["yaml"]
+    if text is None:
+        return {}
+    try:
+        config = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
+def _identity(
+    cell_dir: Path, state: dict[str, Any], metadata: dict[str, dict[str, str]], config: dict[str, Any]
+) -> tuple[str, str, int, dict[str, Any]]:
+    cell_meta = metadata.get("cell", {})
+    algo = state.get("algo") or cell_meta.get("algo") or (config.get("algo") or {}).get("name")
+    env = state.get("env") or cell_meta.get("env") or (config.get("env") or {}).get("name")
+    seed = state.get("seed", cell_meta.get("seed", config.get("seed")))
+    raw_overrides = state.get("overrides", cell_meta.get("overrides"))
+    if not algo or not env or seed is None:
+        raise ReportDataError(
+            f"{cell_dir}: cannot tell the run's algorithm, scenario and seed (no state.json, cell metadata "
+            "or config)"
+        )
+    try:
+        seed = int(seed)
+        overrides = _overrides(raw_overrides)
+    except (TypeError, ValueError) as exc:
+        raise ReportDataError(f"{cell_dir}: bad seed or overrides in its state ({exc})") from None
+    return str(algo), str(env), seed, overrides
+
+
+def _load_cell(sweep: str, cell_dir: Path) -> tuple[RunRecord, LogRows | None]:
+    from harness.runlog import RunLogError, read_run
+
+    state = _read_json(cell_dir / STATE_FILE) if (cell_dir / STATE_FILE).exists() else {}
+    log_path = cell_dir / LOG_FILE
+    records: dict[str, list[dict[str, Any]]] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    complete, problem, has_log = False, None, log_path.exists()
+    if has_log:
+        try:
+            log = read_run(log_path)
+        except RunLogError as exc:
+            has_log, problem = False, str(exc)
+        else:
+            records, metadata, complete, problem = log.records, log.metadata, log.complete, log.problem
+    config = _load_config(cell_dir, metadata)
+    algo, env, seed, overrides = _identity(cell_dir, state, metadata, config)
+    params, budget = _config_values(config)
+    run = RunRecord(
+        sweep=sweep,
+        cell=str(state.get("cell_id") or cell_dir.name),
+        cell_dir=cell_dir,
+        algorithm=algo,
+        scenario=env,
+        seed=seed,
+        overrides=overrides,
+        status=str(state.get("status", "unknown")),
+        has_log=has_log,
+        log_complete=complete,
+        problem=problem,
+        params=params,
+        budget_steps=budget,
+    )
+    return run, log_rows(records) if has_log else None
+
+
+def _shared_overrides(runs: list[RunRecord]) -> frozenset[str]:
+    """Keys every run overrides to one same value (e.g. a sweep-wide train.n_envs): not a variant."""
+    if not runs:
+        return frozenset()
+    first = runs[0].overrides
+    return frozenset(
+        k for k, v in first.items() if all(k in r.overrides and r.overrides[k] == v for r in runs[1:])
+    )
+
+
+def _load_cells(cells: list[tuple[str, Path]]) -> list[tuple[RunRecord, LogRows | None]]:
+    # Decoding logs is CPU-bound Python: spread big reports over the cores, keep small ones in-process.
+    workers = min(len(cells) // PARALLEL_MIN_CELLS, os.cpu_count() or 1, 8)
+    if workers < 2:
+        return [_load_cell(sweep, cell_dir) for sweep, cell_dir in cells]
+    try:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+            return list(pool.map(_load_cell, *zip(*cells, strict=True), chunksize=8))
+    except (OSError, BrokenProcessPool):  # no processes to be had here: read in this one
+        return [_load_cell(sweep, cell_dir) for sweep, cell_dir in cells]
+
+
+def load_sweeps(results_dir: Path, sweeps: list[str]) -> ReportData:
+    """Read every cell of `sweeps` under `results_dir` (all sweeps there when `sweeps` is empty)."""
+    results_dir = Path(results_dir)
+    names = sweeps or find_sweeps(results_dir)
+    if not names:
+        raise ReportDataError(f"no sweeps under {results_dir}")
+    cells: list[tuple[str, Path]] = []
+    missing: list[str] = []
+    skipped: list[str] = []
+    for sweep in names:
+        sweep_dir = results_dir / sweep
+        if not sweep_dir.is_dir():
+            known = ", ".join(find_sweeps(results_dir)) if results_dir.is_dir() else "none"
+            raise ReportDataError(f"sweep {sweep!r} not found in {results_dir} (sweeps there: {known})")
+        found = cell_dirs(sweep_dir, with_log_only=True)
+        grid = read_grid(sweep_dir)
+        on_disk = {p.name for p in found}
+        missing += [
+            f"{sweep}/{cell}: in the sweep's grid, never started"
+            for cell in grid or []
+            if cell not in on_disk
+        ]
+        if grid is not None:
+            # Cells of an earlier expansion (e.g. another --budget) would mix two experiments: leave them out.
+            stale = sorted(on_disk - set(grid))
+            if stale:
+                skipped.append(
+                    f"{sweep}: {len(stale)} cells on disk are not in the sweep's last expansion (grid.json) "
+                    "and are "
+                    f"left out: {', '.join(stale)}"
+                )
+            found = [p for p in found if p.name in set(grid)]
+        if not found and not grid:
+            missing.append(f"{sweep}: no cells on disk")
+        cells += [(sweep, cell_dir) for cell_dir in found]
+    runs: list[RunRecord] = []
+    rows: list[LogRows] = []
+    with_rows: list[RunRecord] = []
+    problems: list[str] = []
+    seen: dict[str, str] = {}
+    for run, tidy in _load_cells(cells):
+        if run.cell in seen:
+            # A cell id is a hash of the resolved config: the same run, met again in another sweep.
+            skipped.append(f"{run.key}: the same cell as {seen[run.cell]}/{run.cell}; counted once")
+            continue
+        seen[run.cell] = run.sweep
+        runs.append(run)
+        name = f"{run.key} ({run.algorithm}, {run.scenario}, seed {run.seed})"
+        if run.problem:
+            problems.append(f"{run.key}: {run.problem}")
+        if tidy is None or len(tidy) == 0:
+            why = run.problem or ("no log" if not run.has_log else "log has no metric records")
+            missing.append(f"{name}: status {run.status}, {why}")
+            continue
+        if run.status not in ("done", "unknown"):
+            missing.append(f"{name}: status {run.status}; its partial log is used")
+        rows.append(tidy)
+        with_rows.append(run)
+    shared = _shared_overrides(runs)
+    for run in runs:
+        run.shared = shared
+    tidy = tidy_frame(with_rows, rows)
+    return ReportData(runs=runs, tidy=tidy, missing=missing, problems=problems, left_out=skipped)
