@@ -40,11 +40,11 @@ SCENARIOS: dict[str, tuple[int, int]] = {
     "Walker2d-6x1": (8, 80),
     "Humanoid-17x1": (4, 30),
 }
-GOAL = {"HalfCheetah-6x1": 0.75, "Ant-4x2": 0.75}  # issue 2: global mode >= 0.75 of raw mj_step
-# The Bi-DexHands MuJoCo ports (issue 6): vector-env steps per round. No parallel_env exists for them, so
+GOAL = {"HalfCheetah-6x1": 0.75, "Ant-4x2": 0.75}  # goal: global mode >= 0.75 of raw mj_step
+# The Bi-DexHands MuJoCo ports: vector-env steps per round. No parallel_env exists for them, so
 # only raw physics (same ctrl, forearm forces and resets) is measured beside the vector env.
 DEXHANDS = {name: 6 for name in MUJOCO_DEXHANDS_SCENARIOS}
-DEXHANDS_GOAL = 0.7  # issue 13: each port in the mode it trains in (local), >= 0.7 of raw physics
+DEXHANDS_GOAL = 0.7  # goal: each port in the mode it trains in (local), >= 0.7 of raw physics
 
 
 class RawReplay:

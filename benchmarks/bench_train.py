@@ -48,9 +48,9 @@ from madpo.train import build, run_iteration, versions
 
 SCENARIOS = ("HalfCheetah-6x1", "Ant-4x2", "Walker2d-6x1", "Humanoid-17x1")
 GOALS = {"madpo_over_happo_pooled": 1.10, "happo_halfcheetah_steps_per_s": 4000, "harl_preset_cost": 1.10}
-HATRPO_OVER_HAPPO = {"Walker2d-6x1": 2.0, "Humanoid-17x1": 2.0}  # issue 12's goals, pooled
-TRAINER_OVER_RAW = {"HalfCheetah-6x1": 0.5, "Ant-4x2": 0.8, "Humanoid-17x1": 0.5}  # issue 12's goals
-PLAIN = "happo/plain"  # HAPPO with preset=plain: the trainer before the HARL defaults
+HATRPO_OVER_HAPPO = {"Walker2d-6x1": 2.0, "Humanoid-17x1": 2.0}  # goals, pooled: HATRPO at most 2x HAPPO
+TRAINER_OVER_RAW = {"HalfCheetah-6x1": 0.5, "Ant-4x2": 0.8, "Humanoid-17x1": 0.5}  # goal per robot
+PLAIN = "happo/plain"  # HAPPO with preset=plain: no HARL defaults (raw obs, exp std, plain MLPs)
 # --preset-parts: HAPPO (HARL preset) with one of the preset's settings back at plain's, to split its cost
 PRESET_PARTS = {
     "LayerNorms": "train.layer_norm=false",

@@ -5,7 +5,7 @@ every `flush_seconds` (checked on each write) and at every `flush()`, so a write
 loses at most the chunk it held in memory, and the file can be read while it is being written.
 
 A file whose writer died has no footer; `read_run` then reads it linearly and keeps everything up to
-the first incomplete or damaged record (stack.md, MCAP section, describes the reader's behaviour).
+the first incomplete or damaged record (docs/stack.md, MCAP section, describes the reader's behaviour).
 """
 
 from __future__ import annotations

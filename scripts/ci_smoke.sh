@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The CI smoke sweep (issue 4): run sweeps/smoke.yaml on 2 workers, SIGKILL the whole sweep (launcher and
+# The CI smoke sweep: run sweeps/smoke.yaml on 2 workers, SIGKILL the whole sweep (launcher and
 # workers) part-way, run it again, and check that every cell is done exactly once: cells done before the
 # kill were not run again, interrupted cells resumed from their checkpoint, every log is complete with
 # each iteration exactly once. Then build the report when the report command exists.

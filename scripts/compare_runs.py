@@ -2,7 +2,7 @@
 
     python scripts/compare_runs.py RUN_A RUN_B [--metric episode_return] [--every 5]
 
-For a change meant only for speed (issue 12): train the same config and seed with the old code
+For a change meant only for speed: train the same config and seed with the old code
 (PYTHONPATH=<old checkout> madpo train ... --run-dir A) and the new (--run-dir B), then compare. It prints
 the first iteration at which any logged training metric differs (timings aside) and, there and at the next
 common iteration, the largest difference of a numeric metric relative to run A (how far apart the runs are

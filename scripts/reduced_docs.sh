@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# docs/results/reduced: the reduced reproduction (sweeps/reduced.yaml, issue 14). Run the sweep first (it
-# resumes across sittings); this builds its report (evaluation returns, each MADPO arm's probability of
+# docs/results/reduced: the reduced reproduction (sweeps/reduced.yaml). Run the sweep first (it
+# resumes where it stopped); this builds its report (evaluation returns, each MADPO arm's probability of
 # improvement over HAPPO) and copies the figures and tables (PNG, MD, numeric CSV) into docs/results/reduced/.
 #
 #   madpo sweep sweeps/reduced.yaml && scripts/reduced_docs.sh [--reps N]

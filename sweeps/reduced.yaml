@@ -1,4 +1,4 @@
-# The reduced reproduction (issue 14): the paper's comparison (Fig. 4) cut to what fits in about two hours of
+# The reduced reproduction: the paper's comparison (Fig. 4) cut to what fits in about two hours of
 # 2 cores, evaluated as HARL evaluates (budget paper: every 25 iterations, 20 deterministic episodes on 10
 # copies). Arms: the four baselines, MADPO at Table 2's sigma, MADPO at sigma = 30 (the best arm of the sigma
 # map, docs/results/sigma_map), and the authors' released code as a preset.

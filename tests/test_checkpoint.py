@@ -1,4 +1,4 @@
-"""Checkpoints hold only tensors and plain data and are checked before use (issue 10).
+"""Checkpoints hold only tensors and plain data and are checked before use.
 
 A crafted checkpoint must not run code on resume, and a damaged one must be refused with one line, not
 silently resumed from.

@@ -84,7 +84,7 @@ def test_resolved_config_is_read_only() -> None:
         (["train.gamma=1.5"], "train.gamma=1.5: must be a finite number in [0, 1]"),
         (["env.obs_mode=partial"], "env.obs_mode='partial': must be one of global, local"),
         (["seed"], "override 'seed': must be key=value"),
-        # issue 10: values that passed validation and then failed at run time
+        # values inside their type but outside what a run can use: refused at validation, not at run time
         (["seed=-5"], "seed=-5: must be an integer in [0, 4294967295]"),
         (["seed=12345678901234567890"], "seed=12345678901234567890: must be an integer in [0, 4294967295]"),
         (["train.actor_lr=inf"], "train.actor_lr=inf: must be a finite number > 0"),

@@ -1,4 +1,4 @@
-"""Generated bad input never gets past validation (issue 10).
+"""Generated bad input never gets past validation.
 
 Hypothesis builds sweep files and override lists that each carry at least one bad value (wrong type,
 out of range, non-finite, unknown key or name, Hydra's ~ and + syntax, undecodable bytes) among valid

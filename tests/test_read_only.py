@@ -1,4 +1,4 @@
-"""Read-only results and reports (issue 10): reading commands work and create nothing; writing commands
+"""Read-only results and reports: reading commands work and create nothing; writing commands
 fail with one line naming the place.
 
 A directory is made read-only the way a shared cluster makes it: a read-only bind mount (in a user and

@@ -1,4 +1,4 @@
-"""The Slurm executor's start-up errors are one line (issue 10): sbatch on PATH but no controller."""
+"""The Slurm executor's start-up errors are one line: sbatch on PATH but no controller."""
 
 from __future__ import annotations
 

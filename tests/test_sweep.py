@@ -275,7 +275,7 @@ BAD_INPUTS = [
         "executor.slurm.partitio: unknown",
     ),
     ("grid unknown key", sweep_text() + "grids: [{algos: [happo]}]\n", "grids[0].algos: unknown key"),
-    # issue 10: inputs that used to pass validation and the dry run, or to hang, or to crash
+    # inputs that validation and the dry run must refuse in one line (not hang, crash or pass)
     ("negative seed", sweep_text(seeds="seeds: [-5]"), "seeds[0]: a seed must be in [0, 4294967295], got -5"),
     ("20-digit seed", sweep_text(seeds="seeds: [12345678901234567890]"), "seeds[0]: a seed must be in [0, "),
     (

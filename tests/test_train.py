@@ -144,7 +144,7 @@ def test_huge_learning_rate_stops_with_a_named_quantity(tmp_path: Path, fake_env
 
 def test_a_huge_learning_rate_names_the_agent_whose_actions_went_non_finite_and_why(tmp_path: Path) -> None:
     """The plain preset's std = exp(log_std) has no bound: one step at lr 1e6 makes it inf. The run must say
-    so before the environment sees the action (it used to fail inside the env with no iteration)."""
+    so before the environment sees the action, naming the iteration, not fail inside the env."""
     with pytest.raises(TrainingError) as info:
         run(tmp_path, ["algo=happo", "env=HalfCheetah-6x1", "preset=plain", "train.actor_lr=1e6", *TINY])
     assert re.fullmatch(

@@ -2,7 +2,7 @@
 
 HAPPO plus, at every actor gradient step, div_coef * ((1 - lam) D_intra + lam D_inter) added to the
 objective, with D the conditional CS estimator in bits. It differs from the paper (madpo.py) in what the
-terms compare (../shared/notes/stack.md; docs/baselines.md):
+terms compare (docs/stack.md; docs/baselines.md):
 - intra: the actor against a copy of itself one gradient step earlier. The copy is built as a separate
   actor with its own random initialisation (HARL's `old_actor`), so the very first step compares with an
   unrelated random policy; after each step it takes the actor's parameters from before the step, and it
@@ -28,7 +28,7 @@ from torch import Tensor
 
 from madpo import divergence
 from madpo import metrics as M
-from madpo.algos.base import ExtraTerm, NonFiniteLoss, Stats, make_actor, register
+from madpo.algos.base import Incentive, NonFiniteLoss, make_actor, register
 from madpo.algos.happo import HAPPO
 from madpo.data import Batch
 
@@ -36,7 +36,6 @@ from madpo.data import Batch
 class Iteration(NamedTuple):
     """What every agent's term shares within one iteration."""
 
-    stats: Stats
     idx: Tensor  # the agent's own samples: a subset of the batch
     preceding_idx: Tensor  # the index-(i-1) agent's samples: an independent subset
 
@@ -54,15 +53,12 @@ class ReleasedMADPO(HAPPO):
     def begin_iteration(self, batch: Batch) -> Iteration:
         n, size = batch.state.shape[0], self.cfg.algo.divergence_samples
         idx = divergence.subsample_indices(n, size, self.generator)
-        return Iteration(Stats(), idx, divergence.subsample_indices(n, size, self.generator))
+        return Iteration(idx, divergence.subsample_indices(n, size, self.generator))
 
-    def extra_term(
+    def incentive_for(
         self, context: Iteration, batch: Batch, agent: int, preceding: int | None
     ) -> ReleasedDivergence:
         return ReleasedDivergence(self, context, batch, agent)  # compares with index i-1, not `preceding`
-
-    def end_iteration(self, context: Iteration) -> dict[str, float]:
-        return context.stats.means()
 
     def update(self, batch: Batch) -> dict[str, float]:
         try:
@@ -85,7 +81,7 @@ class ReleasedMADPO(HAPPO):
             actor.load_state_dict(saved)
 
 
-class ReleasedDivergence(ExtraTerm):
+class ReleasedDivergence(Incentive):
     """One agent's released term for one iteration: div_coef ((1 - lam) D_intra + lam D_inter), in bits."""
 
     def __init__(self, algo: ReleasedMADPO, context: Iteration, batch: Batch, agent: int):
@@ -107,7 +103,7 @@ class ReleasedDivergence(ExtraTerm):
             )
 
     def __call__(self, batch_mean: Tensor | None) -> Tensor:
-        algo, stats = self.algo, self.context.stats
+        algo = self.algo
         log_probs = self.actor.log_prob_per_dim(self.obs, self.actions)
         with torch.no_grad():
             earlier_log_probs = self.earlier.log_prob_per_dim(self.obs, self.actions)
@@ -115,7 +111,7 @@ class ReleasedDivergence(ExtraTerm):
         intra = divergence.conditional_cs_divergence(
             self.obs, log_probs, self.obs, earlier_log_probs, algo.sigma, state_grams=self.grams_intra
         ) / math.log(2.0)
-        stats.add_for_agent(self.agent, {M.DIV_INTRA: intra.item()})
+        self.estimates = {M.DIV_INTRA: intra.item()}
         total = (1.0 - algo.lam) * intra
         if self.preceding_log_probs is not None:
             inter = divergence.conditional_cs_divergence(
@@ -126,8 +122,6 @@ class ReleasedDivergence(ExtraTerm):
                 algo.sigma,
                 state_grams=self.grams_inter,
             ) / math.log(2.0)
-            stats.add_for_agent(self.agent, {M.DIV_INTER: inter.item()})
+            self.estimates[M.DIV_INTER] = inter.item()
             total = total + algo.lam * inter
-        total = algo.div_coef * total
-        stats.add({M.INCENTIVE: total.item()})
-        return total
+        return algo.div_coef * total

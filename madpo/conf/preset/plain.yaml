@@ -1,6 +1,6 @@
 # @package train
-# The trainer before the HARL defaults: raw observations, exp(log_std) from 0.5 without a bound, plain MLPs,
-# actions clipped to the actuator ranges before the control cost. Same computation as madpo 0.1's defaults.
+# The trainer without HARL's defaults: raw observations, exp(log_std) from 0.5 without a bound, plain MLPs,
+# actions clipped to the actuator ranges before the control cost is charged.
 obs_standardize: false
 std: exp
 std_x_coef: 1.0         # std=sigmoid only
