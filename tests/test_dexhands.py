@@ -13,15 +13,11 @@ from madpo.config import compose_config
 from madpo.envs import ScenarioError, make_vec_env
 from madpo.envs.catalog import MUJOCO_DEXHANDS_SCENARIOS
 from madpo.envs.dexhands import SCENARIOS, TASKS, DexHandsVecEnv, formulas
-from madpo.envs.dexhands.doors import DoorVecEnv
-from madpo.envs.dexhands.scene import (
-    BLOCK_PREFIXES,
-    COUPLING_TENDONS,
-    DOOR_LEAVES,
-    HAND_PREFIXES,
-    build_model,
-    hand_asset_dir,
-)
+from madpo.envs.dexhands.blocks import BLOCK_PREFIXES, block_stack_reward
+from madpo.envs.dexhands.doors import DOOR_LEAVES, DoorVecEnv, door_reward
+from madpo.envs.dexhands.eggs import hand_reward
+from madpo.envs.dexhands.pen import pen_reward
+from madpo.envs.dexhands.scene import COUPLING_TENDONS, HAND_PREFIXES, build_model, hand_asset_dir
 
 (
     OVER,
@@ -212,10 +208,10 @@ def test_actions_become_absolute_targets_and_world_frame_forearm_forces() -> Non
 def test_reward_and_rotation_distance_on_hand_computed_states() -> None:
     goal_pos, goal_rot = np.array([[0.0, -0.64, 0.54]]), np.array([[0.0, 0.0, 0.0, 1.0]])
     quarter_turn_x = np.array([[np.sin(np.pi / 4), 0.0, 0.0, np.cos(np.pi / 4)]])
-    reward, dist = formulas.hand_reward(goal_pos + [0.0, 0.02, 0.0], quarter_turn_x, goal_pos, goal_rot, 50.0)
+    reward, dist = hand_reward(goal_pos + [0.0, 0.02, 0.0], quarter_turn_x, goal_pos, goal_rot, 50.0)
     assert dist[0] == pytest.approx(0.02)
     assert reward[0] == pytest.approx(np.exp(-0.2 * (50 * 0.02 + np.pi / 2)))  # 0.59799...
-    reward, _ = formulas.hand_reward(goal_pos, goal_rot, goal_pos, goal_rot, 50.0)
+    reward, _ = hand_reward(goal_pos, goal_rot, goal_pos, goal_rot, 50.0)
     assert reward[0] == pytest.approx(1.0)
     # Half a turn about y = pi away; q and -q are the same rotation.
     half_turn_y = np.array([[0.0, 1.0, 0.0, 0.0]])
@@ -238,7 +234,7 @@ def test_step_reward_and_sticky_success_follow_the_formula() -> None:
     step = venv.step(still_actions(venv))
     egg_pos = np.array([d.xpos[venv._egg_body] for d in venv.datas])
     egg_rot = formulas.wxyz_to_xyzw(np.array([d.xquat[venv._egg_body] for d in venv.datas]))
-    expected, dist = formulas.hand_reward(egg_pos, egg_rot, venv._goal_pos, venv._goal_rot, 50.0)
+    expected, dist = hand_reward(egg_pos, egg_rot, venv._goal_pos, venv._goal_rot, 50.0)
     np.testing.assert_allclose(step.reward, expected, rtol=1e-6)
     assert dist[0] < 0.03 < dist[1]
     assert venv.successes.tolist() == [True, False]
@@ -367,17 +363,17 @@ def test_door_leaves_hinge_on_vertical_axes_and_the_handles_sit_where_the_origin
 def test_door_reward_and_success_on_hand_computed_states() -> None:
     right, left = np.array([[0.0, 0.3, 0.7]]), np.array([[0.0, -0.3, 0.7]])
     near = [np.tile(right + [0.05, 0.0, 0.0], (1, 5, 1)), np.tile(left + [0.0, 0.0, 0.05], (1, 5, 1))]
-    reward, succeeded, rd, ld = formulas.door_reward(right, left, *near, opens=True, reward_offset=2.0)
+    reward, succeeded, rd, ld = door_reward(right, left, *near, opens=True, reward_offset=2.0)
     assert (rd[0], ld[0]) == pytest.approx((0.25, 0.25))
     assert reward[0] == pytest.approx(2.0 - 0.5 + 2 * 0.6) and succeeded[0]  # gap 0.6 > 0.5
-    reward, succeeded, _, _ = formulas.door_reward(right, left, *near, opens=False, reward_offset=6.0)
+    reward, succeeded, _, _ = door_reward(right, left, *near, opens=False, reward_offset=6.0)
     assert reward[0] == pytest.approx(6.0 - 0.5 + (1 - 2 * 0.6)) and not succeeded[0]
     # Fingertips 0.2 m away each (1.0 in sum): no progress term.
     far = [np.tile(right + [0.2, 0.0, 0.0], (1, 5, 1)), near[1]]
-    reward, _, rd, _ = formulas.door_reward(right, left, *far, opens=True, reward_offset=2.0)
+    reward, _, rd, _ = door_reward(right, left, *far, opens=True, reward_offset=2.0)
     assert rd[0] == pytest.approx(1.0) and reward[0] == pytest.approx(2.0 - 1.25)
     closed = np.array([[0.0, 0.03, 0.7]]), np.array([[0.0, -0.03, 0.7]])
-    _, succeeded, _, _ = formulas.door_reward(*closed, *near, opens=False, reward_offset=2.0)
+    _, succeeded, _, _ = door_reward(*closed, *near, opens=False, reward_offset=2.0)
     assert succeeded[0]
 
 
@@ -405,15 +401,15 @@ def test_block_stack_reward_and_success_on_hand_computed_states() -> None:
     target = np.array([0.0, 0.1, 0.625])  # block 1's start
     base, top = np.array([[0.0, 0.0, 0.625]]), np.array([[0.0, 0.0, 0.675]])
     tips = [np.tile(base + [0.0, 0.05, 0.0], (1, 5, 1)), np.tile(top + [0.0, -0.05, 0.0], (1, 5, 1))]
-    reward, stack, rd, ld = formulas.block_stack_reward(base, top, *tips, target)
+    reward, stack, rd, ld = block_stack_reward(base, top, *tips, target)
     assert (rd[0], ld[0], stack[0]) == pytest.approx((0.25, 0.25, 2.5))
     assert reward[0] == pytest.approx(1.5 - 0.5 + 2 * 0.24 + 2.5)
     # Block 2 hovering 2 cm and 4 cm above its place: stacked enough (> 1), then not.
     for height, expected in ((0.02, 1.5), (0.04, 0.5)):
-        _, stack, _, _ = formulas.block_stack_reward(base, top + [0.0, 0.0, height], *tips, target)
+        _, stack, _, _ = block_stack_reward(base, top + [0.0, 0.0, height], *tips, target)
         assert stack[0] == pytest.approx(expected)
     # Block 1 8 cm from its place (x): no stack term; its hand's tips are now hypot(8, 5) cm from it.
-    reward, stack, rd, _ = formulas.block_stack_reward(base + [0.08, 0.0, 0.0], top, *tips, target)
+    reward, stack, rd, _ = block_stack_reward(base + [0.08, 0.0, 0.0], top, *tips, target)
     assert stack[0] == 0.0 and rd[0] == pytest.approx(5 * np.hypot(0.08, 0.05))
     assert reward[0] == pytest.approx(1.5 - rd[0] - 0.25 + 2 * (0.24 - 0.08))
 
@@ -483,15 +479,15 @@ def test_pen_lies_along_the_hands_its_cap_slides_off_its_axis_and_the_handle_poi
 def test_pen_reward_and_success_on_hand_computed_states() -> None:
     cap, body = np.array([[0.0, 0.1, 0.61]]), np.array([[0.0, -0.07, 0.61]])
     tips = [np.tile(cap + [0.0, 0.0, 0.04], (1, 5, 1)), np.tile(body + [0.0, 0.0, 0.05], (1, 5, 1))]
-    reward, succeeded, rd, ld = formulas.pen_reward(cap, body, *tips)
+    reward, succeeded, rd, ld = pen_reward(cap, body, *tips)
     assert (rd[0], ld[0]) == pytest.approx((0.2, 0.25))
     assert reward[0] == pytest.approx(np.exp(-2.0) + np.exp(-2.5) + 5 * 0.17 - 0.8) and not succeeded[0]
     pulled = cap + [0.0, 0.15, 0.0]  # 0.32 m from the body point: the cap is off, hand 0's tips with it
     with_cap = [np.tile(pulled + [0.0, 0.0, 0.04], (1, 5, 1)), tips[1]]
-    reward, succeeded, _, _ = formulas.pen_reward(pulled, body, *with_cap)
+    reward, succeeded, _, _ = pen_reward(pulled, body, *with_cap)
     assert succeeded[0] and reward[0] == pytest.approx(np.exp(-2.0) + np.exp(-2.5) + 5 * 0.32 - 0.8)
     far = [np.tile(pulled + [0.0, 0.0, 0.16], (1, 5, 1)), tips[1]]  # 0.8 in sum: no pull term
-    reward, succeeded, _, _ = formulas.pen_reward(pulled, body, *far)
+    reward, succeeded, _, _ = pen_reward(pulled, body, *far)
     assert succeeded[0] and reward[0] == pytest.approx(np.exp(-8.0) + np.exp(-2.5))
 
 

@@ -18,8 +18,11 @@ from test_dexhands import (
     still_actions,
 )
 
-from madpo.envs.dexhands import DexHandsVecEnv, formulas
-from madpo.envs.dexhands.scene import CONTROL_DT, DOOR_LEAVES, FREE_BASE_DAMPING, HAND_PREFIXES
+from madpo.envs.dexhands import DexHandsVecEnv
+from madpo.envs.dexhands.blocks import block_stack_reward
+from madpo.envs.dexhands.doors import DOOR_LEAVES
+from madpo.envs.dexhands.pen import pen_reward
+from madpo.envs.dexhands.scene import CONTROL_DT, FREE_BASE_DAMPING, HAND_PREFIXES
 
 GRAVITY = 9.81
 
@@ -200,9 +203,7 @@ def test_a_block_placed_on_the_other_stays_stacked_and_one_placed_off_its_edge_f
     else:  # its centre of mass is past block 1's edge (2.5 cm): it tips off, down beside block 1
         assert block2[2] < 0.65 and block2[0] > 0.025
     tips = [np.zeros((1, 5, 3))] * 2  # the stack term does not depend on the hands
-    _, stack, _, _ = formulas.block_stack_reward(
-        block1[None], block2[None], *tips, np.array([0.0, 0.1, 0.625])
-    )
+    _, stack, _, _ = block_stack_reward(block1[None], block2[None], *tips, np.array([0.0, 0.1, 0.625]))
     assert (stack[0] > 1.0) == stacks  # the original's success
 
 
@@ -228,4 +229,4 @@ def test_the_pen_rests_on_the_table_and_its_cap_pulls_off_up_to_its_limit() -> N
     venv._gather([0])
     cap, body = venv.handles()
     tips = [np.zeros((1, 5, 3))] * 2  # the success does not depend on the hands
-    assert formulas.pen_reward(cap, body, *tips)[1][0]  # the original's success: handle points > 0.3 apart
+    assert pen_reward(cap, body, *tips)[1][0]  # the original's success: handle points > 0.3 apart

@@ -1,4 +1,5 @@
-"""The original tasks' math, as pure numpy functions over a batch of environments.
+"""The math every task kind shares (quaternions, joint scaling, points on bodies, fingertip distances), as
+pure numpy functions over a batch of environments; each kind's own reward is in its module.
 
 Quaternions here are (x, y, z, w), Isaac Gym's order, because the observations carry them in that order.
 """
@@ -75,23 +76,6 @@ def rotation_distance(object_rot: np.ndarray, goal_rot: np.ndarray) -> np.ndarra
     return 2.0 * np.arcsin(np.minimum(np.linalg.norm(diff[..., :3], axis=-1), 1.0))
 
 
-def hand_reward(
-    object_pos: np.ndarray,
-    object_rot: np.ndarray,
-    goal_pos: np.ndarray,
-    goal_rot: np.ndarray,
-    dist_reward_scale: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """exp(-0.2 (dist_reward_scale * |goal - object| + rotation distance)); returns (reward, distance).
-
-    The original's success bonus and fall penalty are zero for these tasks (the bonus needs a goal
-    distance <= 0, the penalty is 0.0 in the cfg), so this is the whole reward.
-    """
-    goal_dist = np.linalg.norm(goal_pos - object_pos, axis=-1)
-    rot_dist = rotation_distance(object_rot, goal_rot)
-    return np.exp(-0.2 * (goal_dist * dist_reward_scale + rot_dist)), goal_dist
-
-
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """np.cross of (..., 3) vectors, broadcasting: the same products and differences in the same order, so
     bit-identical (tests/test_dexhands.py), without np.cross's axis handling, which cost a fifth of a
@@ -116,83 +100,3 @@ def offset_point(pos: np.ndarray, rot: np.ndarray, offset: np.ndarray) -> np.nda
 def finger_distance(target: np.ndarray, tips: np.ndarray) -> np.ndarray:
     """Sum over the five fingertip points [n, 5, 3] of their distances to a target point [n, 3]."""
     return np.linalg.norm(tips - target[:, None, :], axis=-1).sum(axis=-1)
-
-
-# Door tasks: both hands' fingertips within this sum of distances of their handles earn the progress term;
-# the task is done when the handles are more (opening) or less (closing) than DOOR_SUCCESS_GAP apart in y.
-DOOR_NEAR_DISTANCE = 0.5
-DOOR_SUCCESS_GAP = 0.5
-
-
-def door_reward(
-    right_handle: np.ndarray,
-    left_handle: np.ndarray,
-    right_tips: np.ndarray,
-    left_tips: np.ndarray,
-    opens: bool,
-    reward_offset: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The door tasks' reward; returns (reward, succeeded, right finger distance, left finger distance).
-
-    offset - right distance - left distance + progress, where progress (when both hands are near their
-    handles) is 2 |gap| opening and 1 - 2 |gap| closing, gap the handles' separation along world y.
-    """
-    right_dist = finger_distance(right_handle, right_tips)
-    left_dist = finger_distance(left_handle, left_tips)
-    gap = np.abs(right_handle[:, 1] - left_handle[:, 1])
-    near = (right_dist < DOOR_NEAR_DISTANCE) & (left_dist < DOOR_NEAR_DISTANCE)
-    progress = 2.0 * gap if opens else 1.0 - 2.0 * gap
-    reward = reward_offset - right_dist - left_dist + np.where(near, progress, 0.0)
-    succeeded = gap > DOOR_SUCCESS_GAP if opens else gap < DOOR_SUCCESS_GAP
-    return reward, succeeded, right_dist, left_dist
-
-
-# BlockStack: block 1 belongs at STACK_BASE_OFFSET from its own start, block 2 a block's height above it.
-STACK_BASE_OFFSET = np.array([0.0, -0.1, 0.0])
-STACK_HEIGHT = 0.05
-STACK_NEAR_DISTANCE = 0.5  # both hands' fingertips within this (sum) of their blocks earn the lift term
-STACK_REACH = 0.07  # both blocks within this of their stack positions earn the stack term
-
-
-def block_stack_reward(
-    block1: np.ndarray, block2: np.ndarray, right_tips: np.ndarray, left_tips: np.ndarray, target: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """BlockStack's reward; returns (reward, stack term, right finger distance, left finger distance).
-
-    `target` is block 1's start. 1.5 - right distance - left distance + 2 (0.24 - d1 - d2) when both hands
-    are near their blocks + 50 (0.05 - |z error of block 2|) when both blocks are within 0.07 of their stack
-    positions (d1: block 2 to the top position, d2: block 1 to the base position).
-    """
-    base = target + STACK_BASE_OFFSET
-    top = base + np.array([0.0, 0.0, STACK_HEIGHT])
-    top_dist = np.linalg.norm(top - block2, axis=-1)
-    base_dist = np.linalg.norm(base - block1, axis=-1)
-    right_dist = finger_distance(block1, right_tips)
-    left_dist = finger_distance(block2, left_tips)
-    near = (right_dist < STACK_NEAR_DISTANCE) & (left_dist < STACK_NEAR_DISTANCE)
-    lift = np.where(near, (0.24 - top_dist - base_dist) * 2.0, 0.0)
-    stacked = (base_dist < STACK_REACH) & (top_dist < STACK_REACH)
-    stack = np.where(stacked, (STACK_HEIGHT - np.abs(top[..., 2] - block2[:, 2])) * 50.0, 0.0)
-    return 1.5 - right_dist - left_dist + lift + stack, stack, right_dist, left_dist
-
-
-# Pen: both hands' fingertips within this sum of distances of their handle points earn the pull term; the
-# cap is off when the two points are more than PEN_OPEN_DISTANCE apart.
-PEN_NEAR_DISTANCE = 0.75
-PEN_OPEN_DISTANCE = 0.3
-
-
-def pen_reward(
-    cap_point: np.ndarray, body_point: np.ndarray, right_tips: np.ndarray, left_tips: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pen's reward; returns (reward, succeeded, right finger distance, left finger distance).
-
-    exp(-10 right distance) + exp(-10 left distance) + pull, where pull (when both distances are < 0.75)
-    is 5 |cap point - body point| - 0.8; hand 0 (right) holds the cap, hand 1 the pen's body.
-    """
-    right_dist = finger_distance(cap_point, right_tips)
-    left_dist = finger_distance(body_point, left_tips)
-    apart = np.linalg.norm(cap_point - body_point, axis=-1)
-    near = (right_dist < PEN_NEAR_DISTANCE) & (left_dist < PEN_NEAR_DISTANCE)
-    reward = np.exp(-10.0 * right_dist) + np.exp(-10.0 * left_dist) + np.where(near, 5.0 * apart - 0.8, 0.0)
-    return reward, apart > PEN_OPEN_DISTANCE, right_dist, left_dist

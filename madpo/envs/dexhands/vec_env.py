@@ -13,17 +13,7 @@ import mujoco
 import numpy as np
 
 from madpo.envs.dexhands import formulas
-from madpo.envs.dexhands.scene import (
-    CONTROL_DT,
-    EGG_PREFIX,
-    FINGERTIPS,
-    HAND_PREFIXES,
-    SUBSTEPS,
-    TASKS,
-    EggTaskSpec,
-    TaskSpec,
-    build_model,
-)
+from madpo.envs.dexhands.scene import CONTROL_DT, FINGERTIPS, HAND_PREFIXES, SUBSTEPS, TaskSpec, build_model
 from madpo.envs.scenarios import check_int
 from madpo.envs.vec_env import VecStep
 from madpo.envs.vec_state import PHYSICS_STATE, check_saved, restore_copies, save_copies
@@ -51,26 +41,34 @@ class DexHandsVecEnv:
     the full observation (the original's single-agent observation) in both modes. `agent_obsk` is accepted
     for the make_vec_env signature and unused. `max_episode_steps` None means the task's own length.
 
-    This class holds what all tasks share (hands, actions, stepping, observation layout, checkpoints);
-    `DexHandsVecEnv(name)` builds the subclass for the task's kind of TaskSpec, which adds the objects:
-    their indices, reset, observation tail, reward, success and termination.
+    This class holds what all tasks share (hands, actions, stepping, observation layout, checkpoints).
+    Each kind of task (eggs.py, doors.py, blocks.py, pen.py) subclasses it with `tasks=` its TaskSpecs and
+    adds the objects: their indices, reset, observation tail, reward, success and termination;
+    `DexHandsVecEnv(name)` builds the subclass that runs task `name`.
     """
 
     tail_dim: int  # the task's observation tail after the two hand blocks
     # The base position in a hand's block: its root (the mount) in the Catch tasks, its centre point
     # (PALM_CENTRE_OFFSET) in the door, block and pen tasks, as the originals observe them.
     base_at_palm_centre: bool = False
-    _kinds: dict[type[TaskSpec], type[DexHandsVecEnv]] = {}
+    # Every task of every kind by name, and the subclass that runs it (filled as the kinds are defined).
+    registered: dict[str, TaskSpec] = {}
+    _kind_of: dict[str, type[DexHandsVecEnv]] = {}
 
-    def __init_subclass__(cls, spec_type: type[TaskSpec], **kwargs: Any) -> None:
+    def __init_subclass__(cls, tasks: tuple[TaskSpec, ...], **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        DexHandsVecEnv._kinds[spec_type] = cls
+        for task in tasks:
+            if task.name in DexHandsVecEnv.registered:
+                raise ValueError(f"MuJoCo Shadow Hand task {task.name!r} is defined twice")
+            DexHandsVecEnv.registered[task.name] = task
+            DexHandsVecEnv._kind_of[task.name] = cls
 
     def __new__(cls, name: str, *args: Any, **kwargs: Any) -> DexHandsVecEnv:
-        if name not in TASKS:
-            raise ValueError(f"unknown MuJoCo Shadow Hand task {name!r}; known: {', '.join(TASKS)}")
+        known = DexHandsVecEnv.registered
+        if name not in known:
+            raise ValueError(f"unknown MuJoCo Shadow Hand task {name!r}; known: {', '.join(known)}")
         if cls is DexHandsVecEnv:
-            cls = DexHandsVecEnv._kinds[type(TASKS[name])]
+            cls = DexHandsVecEnv._kind_of[name]
         return super().__new__(cls)
 
     def __init__(
@@ -84,7 +82,7 @@ class DexHandsVecEnv:
     ) -> None:
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {', '.join(OBS_MODES)}, got {obs_mode!r}")
-        self.task: TaskSpec = TASKS[name]
+        self.task: TaskSpec = DexHandsVecEnv.registered[name]
         self.name = name
         self.n_envs = check_int("n_envs", n_envs, 1)
         self.n_agents = 2
@@ -483,64 +481,3 @@ class DexHandsVecEnv:
     def close(self) -> None:
         self.datas = []
         self._needs_reset = True
-
-
-class EggVecEnv(DexHandsVecEnv, spec_type=EggTaskSpec):
-    """The egg tasks: bring the egg to a goal pose (Over, CatchUnderarm, CatchAbreast, CatchOver2Underarm)."""
-
-    task: EggTaskSpec
-    tail_dim = 24  # object pose 7, linear velocity 3, angular velocity 3, goal pose 7, rotation difference 4
-
-    def _init_task_state(self) -> None:
-        self._goal_pos = np.zeros((self.n_envs, 3))
-        self._goal_rot = np.zeros((self.n_envs, 4))  # xyzw
-
-    def _task_state(self) -> dict[str, np.ndarray]:
-        return {"goal_pos": self._goal_pos, "goal_rot": self._goal_rot}
-
-    def _index_task(self) -> None:
-        m = self.model
-        self._egg_body = m.body(f"{EGG_PREFIX}object").id
-        egg_joint = m.body_jntadr[self._egg_body]
-        self._egg_qpos = int(m.jnt_qposadr[egg_joint])
-        self._goal_mocap = int(m.body_mocapid[m.body("goal").id])
-
-    def _reset_task(self, i: int, goal_rand: np.ndarray, rand: np.ndarray) -> None:
-        task, d = self.task, self.datas[i]
-        self._goal_pos[i] = np.add(task.object_start, task.goal_offset)
-        self._goal_rot[i] = formulas.randomize_rotation(goal_rand[:1], goal_rand[1:2])[0]
-        d.mocap_pos[self._goal_mocap] = self._goal_pos[i]
-        d.mocap_quat[self._goal_mocap] = formulas.xyzw_to_wxyz(self._goal_rot[i])
-        # The egg's body frame sits at the object start (qpos holds the free joint's offset from it).
-        start = np.asarray(task.object_start)
-        d.qpos[self._egg_qpos : self._egg_qpos + 3] = start + task.reset_position_noise * rand[0:3]
-        object_rot = formulas.randomize_rotation(rand[3:4], rand[4:5])[0]
-        d.qpos[self._egg_qpos + 3 : self._egg_qpos + 7] = formulas.xyzw_to_wxyz(object_rot)
-
-    def _object_pos(self) -> np.ndarray:
-        return self._batch["xpos"][:, self._egg_body]
-
-    def _object_rot(self) -> np.ndarray:
-        return formulas.wxyz_to_xyzw(self._batch["xquat"][:, self._egg_body])
-
-    def _tail(self) -> np.ndarray:
-        rot_diff = formulas.quat_mul(self._object_rot(), formulas.quat_conjugate(self._goal_rot))
-        return np.concatenate(
-            [self._object_state(self._egg_body), self._goal_pos, self._goal_rot, rot_diff], axis=-1
-        )
-
-    def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        task = self.task
-        reward, goal_dist = formulas.hand_reward(
-            self._object_pos(), self._object_rot(), self._goal_pos, self._goal_rot, task.dist_reward_scale
-        )
-        terminated = self._object_pos()[:, 2] <= task.fall_height
-        # CatchAbreast ends when a palm leaves its anchor, CatchOver2Underarm when a hand's base does.
-        for bodies, anchors in (
-            (self._palm_bodies, task.palm_anchors),
-            (self._mount_bodies, task.base_anchors),
-        ):
-            if anchors is not None:
-                drift = np.linalg.norm(self._batch["xpos"][:, bodies] - np.asarray(anchors), axis=-1)
-                terminated |= (drift >= task.anchor_drift).any(axis=1)
-        return reward, goal_dist < task.success_distance, terminated
