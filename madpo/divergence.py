@@ -120,7 +120,7 @@ class StateGrams(NamedTuple):
     (n of them) and columns pi-bar's (m), except weight_qq [m, m].
     """
 
-    sigma: float
+    sigma: float  # the state kernels' width
     weight_pp: Tensor  # [n, n]: S^p_ij / (sum_j S^p_ij)^2, normalised
     weight_qq: Tensor  # [m, m]: S^q_ij / (sum_j S^q_ij)^2, normalised
     weight_pq: Tensor  # [n, m]: S^pq_ij / (sum_j S^p_ij sum_j S^pq_ij), normalised
@@ -130,6 +130,7 @@ class StateGrams(NamedTuple):
     # the kernel series' power sums of weight_pq and weight_qp for those actions, where the series
     # applies to them (see _SERIES_ORDER)
     fixed_power_sums: tuple[Tensor, Tensor] | None = None
+    fixed_action_sigma: float | None = None  # the action kernels' width the fixed term was cached for
 
 
 def state_grams(
@@ -174,8 +175,10 @@ def state_grams(
     return grams if actions_q is None else with_fixed_term(grams, actions_q)
 
 
-def with_fixed_term(grams: StateGrams, actions_q: Tensor) -> StateGrams:
+def with_fixed_term(grams: StateGrams, actions_q: Tensor, action_sigma: float | None = None) -> StateGrams:
     """`grams` with pi-bar's own term (log M_qq) computed for its actions [m, da], for reuse.
+
+    `action_sigma`: the action kernels' width (default: the state kernels', grams.sigma).
 
     pi-bar's states and actions are fixed while an agent is optimised, so its term is the same on
     every gradient step: caching it saves one of the three action kernel matrices per step. The
@@ -185,7 +188,10 @@ def with_fixed_term(grams: StateGrams, actions_q: Tensor) -> StateGrams:
     _check_points("actions_q", actions_q, rows=grams.weight_qq.shape[0])
     if actions_q.requires_grad:
         raise ValueError("actions_q requires grad: only a fixed policy's term can be cached")
-    scale = 0.5 / grams.sigma**2
+    action_sigma = grams.sigma if action_sigma is None else action_sigma
+    _check_sigma(action_sigma)
+    scale = 0.5 / action_sigma**2
+    grams = grams._replace(fixed_action_sigma=action_sigma)
     with torch.no_grad():
         if _series_applies(scale, actions_q):
             value_rows, _ = _series_rows(scale, actions_q)
@@ -472,6 +478,7 @@ def _fixed_side(
     states_q: Tensor,
     actions_q: Tensor,
     sigma: float,
+    state_sigma: float,
     grams: StateGrams | None,
 ) -> tuple[StateGrams, Tensor | None]:
     """Checks one pairing; returns its grams, with pi-bar's own term cached unless actions_q has a gradient.
@@ -482,15 +489,19 @@ def _fixed_side(
     _check_points("actions_q", actions_q, rows=states_q.shape[0])
     if actions_p.shape[1] != actions_q.shape[1]:
         raise ValueError(f"actions_p has {actions_p.shape[1]} dims but actions_q has {actions_q.shape[1]}")
-    grams = grams if grams is not None else _compute_state_grams(states_p, states_q, sigma)
-    _check_grams(grams, sigma, states_p.shape[0], states_q.shape[0])
+    grams = grams if grams is not None else _compute_state_grams(states_p, states_q, state_sigma)
+    _check_grams(grams, state_sigma, states_p.shape[0], states_q.shape[0])
     if grams.log_fixed_term is None:
         if actions_q.requires_grad:
             (log_qq,) = _LogKernelMeans.apply(actions_q, actions_q, 0.5 / sigma**2, grams.weight_qq)
             return grams, log_qq
-        return with_fixed_term(grams, actions_q), None
+        return with_fixed_term(grams, actions_q, sigma), None
     if not (grams.fixed_actions is actions_q or torch.equal(grams.fixed_actions, actions_q)):
         raise ValueError("actions_q differs from the actions_q that state_grams cached the fixed term for")
+    if grams.fixed_action_sigma != sigma:
+        raise ValueError(
+            f"the fixed term was cached for action sigma={grams.fixed_action_sigma}, not sigma={sigma}"
+        )
     return grams, None
 
 
@@ -502,6 +513,7 @@ def conditional_cs_divergence(
     sigma: float,
     *,
     state_grams: StateGrams | None = None,
+    state_sigma: float | None = None,
 ) -> Tensor:
     """The Eq. 11 estimate of D_CS(pi(a|s) || pi-bar(a|s)) as a 0-dim tensor.
 
@@ -509,10 +521,12 @@ def conditional_cs_divergence(
     (reparameterised samples of pi at stored states); q = the fixed policy pi-bar: states_q [m, ds],
     actions_q [m, da]. `state_grams` = `state_grams(states_p, states_q, sigma)`, computed once per
     iteration and passed on every gradient step; without it the state side is computed here.
-    The estimate is symmetric in p and q and 0 for identical sample sets (exactly, or to float rounding
-    of its terms where the kernel series applies).
+    `sigma` is the action kernels' width; `state_sigma` the state kernels' (default: sigma, as Eq. 11
+    has one width for both). The estimate is symmetric in p and q and 0 for identical sample sets
+    (exactly, or to float rounding of its terms where the kernel series applies).
     """
-    return conditional_cs_divergences(states_p, actions_p, [(states_q, actions_q, state_grams)], sigma)[0]
+    sides = [(states_q, actions_q, state_grams)]
+    return conditional_cs_divergences(states_p, actions_p, sides, sigma, state_sigma=state_sigma)[0]
 
 
 def conditional_cs_divergences(
@@ -520,6 +534,8 @@ def conditional_cs_divergences(
     actions_p: Tensor,
     fixed_sides: Sequence[tuple[Tensor, Tensor, StateGrams | None]],
     sigma: float,
+    *,
+    state_sigma: float | None = None,
 ) -> tuple[Tensor, ...]:
     """`conditional_cs_divergence` of pi against several fixed policies at once, one value per fixed side.
 
@@ -529,11 +545,15 @@ def conditional_cs_divergences(
     pi). Every state_grams passed must be for these states_p (their weight_pp equal).
     """
     _check_sigma(sigma)
+    state_sigma = sigma if state_sigma is None else state_sigma
+    _check_sigma(state_sigma)
     _check_points("states_p", states_p)
     _check_points("actions_p", actions_p, rows=states_p.shape[0])
     if not fixed_sides:
         raise ValueError("fixed_sides is empty: give at least one (states_q, actions_q, state_grams)")
-    prepared = [_fixed_side(states_p, actions_p, sq, aq, sigma, grams) for sq, aq, grams in fixed_sides]
+    prepared = [
+        _fixed_side(states_p, actions_p, sq, aq, sigma, state_sigma, grams) for sq, aq, grams in fixed_sides
+    ]
     weight_pp = prepared[0][0].weight_pp
     for k, (grams, _) in enumerate(prepared[1:], 1):
         if not (grams.weight_pp is weight_pp or torch.equal(grams.weight_pp, weight_pp)):

@@ -35,19 +35,25 @@ FACTOR_MEAN = "factor/mean"  # HAPPO's M factor (Eq. 2) before the last agent's 
 DIV_INTER = "div/inter"  # MADPO: estimate of D(pi_k^i || pibar_k^{i-1}), mean over agents that have one
 DIV_INTRA = "div/intra"  # MADPO: estimate of D(pi_k^i || pibar_{k-1}^i), mean over agents that have one
 INCENTIVE = "incentive"  # MADPO: the weighted intrinsic term added to the objective, mean over agents
-# An intrinsic term's weight in the actor loss, on each agent's first gradient step of the iteration
-# (algos/base.py incentive_strength): |term| / (|surrogate| + |term|), and the norm of its gradient over
-# the surrogate's. The report warns below NEGLIGIBLE_GRAD_RATIO ("MADPO equals HAPPO here") and above
-# DOMINANT_GRAD_RATIO (the incentive, not the reward, steers the policy).
+# The incentive's weight, measured by the incentive monitor (madpo/algos/monitor.py) for every agent
+# (mean over agents, and per agent with per_agent()):
+# - on every gradient step, the norm of the term's gradient over the surrogate's (with its entropy bonus),
+#   both with respect to the actor's parameters before clipping: the mean over the update's steps and
+#   the largest step;
+# - on the iterations where the effect is measured (algo.effect_every), the update repeated without the
+#   term from the same start: the norm of the difference of the two parameter steps over the norm of the
+#   step without the term (0: the term changes nothing; 1: as much as the reward's whole step), and the
+#   KL between the two updated policies on the agent's batch over the update's own KL to the rollout
+#   policy. The report's verdicts (negligible / acts / dominant) read INCENTIVE_EFFECT.
 # MADPO with executed-action kernels: the share of the current policy's samples outside the action box,
 # where the clamped samples give the incentive no gradient (near 1: the incentive is saturated, stuck
 # at its bound rather than negligible).
 OUTSIDE_BOX = "incentive/outside_box"
-SATURATED_OUTSIDE_BOX = 0.5
-INCENTIVE_SHARE = "incentive/share"
-INCENTIVE_GRAD_RATIO = "incentive/grad_ratio"
-NEGLIGIBLE_GRAD_RATIO = 1e-6
-DOMINANT_GRAD_RATIO = 1.0
+INCENTIVE_GRAD_RATIO = "incentive/grad_ratio"  # mean over the update's gradient steps
+INCENTIVE_GRAD_RATIO_MAX = "incentive/grad_ratio_max"  # largest over the update's gradient steps
+INCENTIVE_EFFECT = "incentive/effect"  # |step with - step without| / |step without| (effect iterations)
+INCENTIVE_EFFECT_KL = "incentive/effect_kl"  # KL(without || with) / KL(rollout || with) (effect iterations)
+INCENTIVE_COEF = "incentive/coef"  # the multiplier of lam / sigma and (1 - lam) / sigma this iteration
 
 
 def per_agent(name: str, agent: int) -> str:

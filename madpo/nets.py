@@ -85,43 +85,35 @@ class GaussianActor(nn.Module):
             return self.std_param
         return nn.functional.logsigmoid(self.std_param / self.std_x_coef) + self.log_std_y
 
-    def forward(self, obs: Tensor) -> Tensor:
-        """The action mean."""
+    def forward(self, obs: Tensor | NormalisedObs) -> Tensor:
+        """The action mean; from `normalised(obs)` the same values bit for bit, with a cheaper backward."""
+        if isinstance(obs, NormalisedObs):
+            return self._mean_of_normalised(obs.rows)
         return self.mean_net(obs)
 
-    def prepared(self, obs: Tensor) -> Tensor:
-        """obs as `mean_of_prepared` takes them: each row normalised (no gradient) when the network starts
-        with a LayerNorm (HARL's feature normalisation), else obs itself. An update prepares its batch once
-        for all its epochs: the observations do not change within it."""
+    def normalised(self, obs: Tensor) -> Tensor | NormalisedObs:
+        """obs with each row normalised once (no gradient) when the network starts with a LayerNorm (HARL's
+        feature normalisation), else obs itself. An update normalises its batch once for all its epochs:
+        the observations do not change within it, and `forward` then skips that step."""
         first = self.mean_net[0]
         if not isinstance(first, nn.LayerNorm):
             return obs
         with torch.no_grad():
-            return nn.functional.layer_norm(obs, first.normalized_shape, eps=first.eps)
+            return NormalisedObs(nn.functional.layer_norm(obs, first.normalized_shape, eps=first.eps))
 
-    def mean_of_prepared(self, prepared: Tensor) -> Tensor:
-        """The action mean from `prepared(obs)`: forward(obs) bit for bit, with a cheaper backward pass.
-
-        Through the modules, the input LayerNorm's weights make autograd carry the gradient back through
+    def _mean_of_normalised(self, rows: Tensor) -> Tensor:
+        """Through the modules, the input LayerNorm's weights make autograd carry the gradient back through
         the first Linear layer (one [batch, out] x [out, in] product per step) and through the LayerNorm
-        kernel; `_NormalisedInputLayer` takes all four parameters' gradients from one product instead.
-        """
-        net = self.mean_net
-        if not isinstance(net[0], nn.LayerNorm):
-            return net(prepared)
-        norm, linear, *rest = net  # mlp(): the input LayerNorm is followed by a Linear layer
-        h = _NormalisedInputLayer.apply(prepared, norm.weight, norm.bias, linear.weight, linear.bias)
+        kernel; `_NormalisedInputLayer` takes all four parameters' gradients from one product instead."""
+        norm, linear, *rest = self.mean_net  # mlp(): the input LayerNorm is followed by a Linear layer
+        h = _NormalisedInputLayer.apply(rows, norm.weight, norm.bias, linear.weight, linear.bias)
         for module in rest:
             h = module(h)
         return h
 
-    def log_prob_of_prepared(self, prepared: Tensor, actions: Tensor) -> Tensor:
-        """log_prob(obs, actions) from `prepared(obs)`, bit for bit."""
-        return gaussian_log_prob(actions, self.mean_of_prepared(prepared), self.log_std)
-
-    def log_prob(self, obs: Tensor, actions: Tensor) -> Tensor:
+    def log_prob(self, obs: Tensor | NormalisedObs, actions: Tensor) -> Tensor:
         """Joint log-density of `actions` (summed over action dimensions), shape [batch]."""
-        return gaussian_log_prob(actions, self.mean_net(obs), self.log_std)
+        return gaussian_log_prob(actions, self(obs), self.log_std)
 
     def log_prob_per_dim(self, obs: Tensor, actions: Tensor) -> Tensor:
         """Log-density of each action dimension, shape [batch, act_dim]."""
@@ -133,6 +125,22 @@ class GaussianActor(nn.Module):
 
     def linear_layers(self) -> list[nn.Linear]:
         return [m for m in self.mean_net if isinstance(m, nn.Linear)]
+
+
+class NormalisedObs:
+    """Observations already normalised by an actor's input LayerNorm (`GaussianActor.normalised`)."""
+
+    __slots__ = ("rows",)
+
+    def __init__(self, rows: Tensor):
+        self.rows = rows
+
+    def __getitem__(self, index: Tensor | slice) -> NormalisedObs:
+        return NormalisedObs(self.rows[index])
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.rows.shape
 
 
 class _NormalisedInputLayer(torch.autograd.Function):

@@ -36,11 +36,15 @@ def records(run_dir: Path) -> tuple[dict[int, dict[str, Any]], dict[int, dict[st
     )
 
 
-def first_difference(a: dict[int, dict], b: dict[int, dict]) -> tuple[int, str] | None:
+def first_difference(
+    a: dict[int, dict], b: dict[int, dict], ignore: tuple[str, ...] = ()
+) -> tuple[int, str] | None:
     """(iteration, metric) of the first logged value, timings aside, that differs between the runs (logs
-    hold no nan: the writer stores non-finite values as null, so plain equality is exact)."""
+    hold no nan: the writer stores non-finite values as null, so plain equality is exact). Metrics whose
+    names start with one of `ignore` are left out (telemetry that one of the codes logs differently)."""
     for iteration in sorted(set(a) & set(b)):
-        for key in sorted((set(a[iteration]) | set(b[iteration])) - TIMING):
+        keys = (set(a[iteration]) | set(b[iteration])) - TIMING
+        for key in sorted(k for k in keys if not k.startswith(ignore) or not ignore):
             if a[iteration].get(key) != b[iteration].get(key):
                 return iteration, key
     return None
@@ -77,6 +81,13 @@ def main() -> int:
     parser.add_argument(
         "--every", type=int, default=5, help="iterations per window of the side-by-side table"
     )
+    parser.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        metavar="PREFIX",
+        help="leave out metrics whose names start with PREFIX (repeatable), e.g. incentive/ for telemetry",
+    )
     args = parser.parse_args()
     if args.every < 1:
         parser.error(f"--every must be >= 1, got {args.every}")
@@ -90,9 +101,10 @@ def main() -> int:
         print(f"compare_runs: {args.run_a} and {args.run_b} have no iteration in common", file=sys.stderr)
         return 2
     print(f"{len(common)} common iterations ({len(a)} in A, {len(b)} in B)")
-    difference = first_difference(a, b)
+    difference = first_difference(a, b, tuple(args.ignore))
     if difference is None:
-        print("bit-identical: every logged value but the timings is equal at every common iteration")
+        left_out = f" and metrics starting {', '.join(args.ignore)}" if args.ignore else ""
+        print(f"bit-identical: every logged value but the timings{left_out} is equal at every common iteration")
     else:
         print(f"first difference: iteration {difference[0]}, {difference[1]}")
         for iteration in [i for i in common if i >= difference[0]][:2]:

@@ -9,10 +9,9 @@ Register a new algorithm by decorating its class with `@register` in its own mod
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from types import SimpleNamespace
-from typing import Any, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -22,6 +21,9 @@ from torch import Tensor, nn
 from madpo import metrics as M
 from madpo.data import Batch, EnvSpec
 from madpo.nets import Critic, GaussianActor, ValueNorm, gaussian_log_prob
+
+if TYPE_CHECKING:
+    from madpo.algos.monitor import MonitoredIncentive
 
 
 class Diverged(ArithmeticError):
@@ -102,28 +104,6 @@ def make_actor(cfg: DictConfig, spec: EnvSpec) -> GaussianActor:
     )
 
 
-def incentive_strength(
-    actor: nn.Module, surrogate: Tensor, incentive: Tensor, incentive_grads: tuple[Tensor | None, ...]
-) -> dict[str, float]:
-    """How much an intrinsic term weighs against the surrogate (with its entropy bonus) in one actor loss.
-
-    share: |incentive| / (|surrogate| + |incentive|), in [0, 1]. grad_ratio: the norm of the incentive's
-    gradient over the surrogate's, both with respect to the actor's parameters (before clipping): above 1
-    the incentive moves the policy more than the reward does; near 0 it does nothing. Called right after
-    the backward pass of (surrogate - incentive), with `incentive_grads` (d incentive / d parameters, in
-    `trainable(actor)` order) taken before it: the surrogate's gradient is then p.grad + incentive_grads.
-    """
-    surrogate_grads = tuple(
-        None if p.grad is None else p.grad if g is None else p.grad + g
-        for p, g in zip(trainable(actor), incentive_grads, strict=True)
-    )
-    norm_surrogate, norm_incentive = _global_norm(surrogate_grads), _global_norm(incentive_grads)
-    value_s, value_i = abs(surrogate.item()), abs(incentive.item())
-    share = value_i / (value_s + value_i) if value_s + value_i > 0 else 0.0
-    ratio = norm_incentive / norm_surrogate if norm_surrogate > 0 else math.inf
-    return {M.INCENTIVE_SHARE: share, M.INCENTIVE_GRAD_RATIO: ratio}
-
-
 def gradients(actor: nn.Module, value: Tensor) -> tuple[Tensor | None, ...]:
     """d value / d parameters of the actor (`trainable` order), keeping the graph for a later backward."""
     if not value.requires_grad:  # a constant term (e.g. no divergence estimated yet): no gradient
@@ -136,28 +116,63 @@ def trainable(actor: nn.Module) -> list[nn.Parameter]:
     return [p for p in actor.parameters() if p.requires_grad]
 
 
-def _global_norm(grads: tuple[Tensor | None, ...]) -> float:
-    return math.sqrt(sum(float(g.square().sum()) for g in grads if g is not None))
-
-
-class ExtraTerm:
+class Incentive:
     """An intrinsic term in one agent's objective for one iteration (MADPO's mutual divergence).
 
     The algorithm builds one per agent per iteration, holding what the term compares against; the actor
-    update calls it at every gradient step and maximises it beside the surrogate.
+    step maximises it beside the surrogate at every gradient step, through the incentive monitor
+    (madpo/algos/monitor.py), which reads what a call leaves in `estimates` and `diagnostics`.
     """
+
+    bound: float | None = None  # the largest estimate its samples can give, when known (runaway check)
+
+    def bound_reason(self) -> str:
+        """Completes 'Nx the <bound> that ...' in the runaway diagnosis: where the bound comes from."""
+        return "its samples can give"
 
     def __init__(self, actor: GaussianActor):
         self.actor = actor
+        self.estimates: dict[str, float] = {}  # the last call's estimates by metric name
+        self.diagnostics: dict[str, float] = {}  # and anything else it logs, by metric name
+        self.rows: Tensor | None = None  # batch rows of the means, when taken from the step's forward
+        self.rows_obs: Tensor | None = None  # the observations of those rows
 
     def __call__(self, batch_mean: Tensor | None) -> Tensor:
         """The term at this gradient step. `batch_mean`: the actor's differentiable mean on the agent's whole
         batch from this step's forward pass (None on a minibatch), for terms that can use its rows."""
         raise NotImplementedError
 
+    def means(self, obs: Tensor, batch_mean: Tensor | None, subset: Tensor) -> Tensor:
+        """The actor's means at obs = the batch rows `subset`: rows of the step's batch forward when there
+        is one (no second forward pass and backward), else a forward pass on obs."""
+        if batch_mean is None:
+            self.rows = None
+            return self.actor(obs)
+        self.rows, self.rows_obs = batch_mean[subset], obs
+        return self.rows
+
     def gradients(self, value: Tensor) -> tuple[Tensor | None, ...]:
-        """d value / d the actor's parameters, for `incentive_strength` (the graph is kept)."""
-        return gradients(self.actor, value)
+        """d value / d the actor's parameters, for the monitor's gradient ratio (the graph is kept).
+
+        When the means are rows of the batch forward, the term's graph runs through all the batch: take
+        the gradient at the rows, then carry it through a forward of the mean network on those rows alone
+        (the same Jacobian: every layer acts row by row), which leaves the training step's backward as it is.
+        """
+        if self.rows is None or not value.requires_grad:
+            return gradients(self.actor, value)
+        params, net_params = trainable(self.actor), trainable(self.actor.mean_net)
+        net_ids = {id(p) for p in net_params}
+        others = [p for p in params if id(p) not in net_ids]  # the std parameter
+        d_rows, *d_others = torch.autograd.grad(
+            value, [self.rows, *others], retain_graph=True, allow_unused=True
+        )
+        d_net: tuple[Tensor | None, ...] = (None,) * len(net_params)
+        if d_rows is not None:
+            rows = self.actor.mean_net(self.rows_obs)
+            d_net = torch.autograd.grad(rows, net_params, grad_outputs=d_rows, allow_unused=True)
+        found = dict(zip(map(id, net_params), d_net, strict=True))
+        found |= dict(zip(map(id, others), d_others, strict=True))
+        return tuple(found[id(p)] for p in params)
 
 
 class ActorStep(NamedTuple):
@@ -192,6 +207,7 @@ class Algorithm:
         self.critic = Critic(spec.state_dim, list(train.hidden), train.layer_norm)
         self.critic_optim = adam(self.critic, train.critic_lr, train.opti_eps)
         self.value_norm = ValueNorm(enabled=bool(train.value_norm))
+        self.updates = 0  # update calls so far (checkpointed): the monitor's iteration count
 
     # ---- the algorithm's own part ---------------------------------------------------------------
     def update(self, batch: Batch) -> dict[str, float]:
@@ -227,24 +243,24 @@ class Algorithm:
         weights: Tensor,
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
-        extra: ExtraTerm | None = None,
+        incentive: MonitoredIncentive | None = None,
     ) -> ActorStep:
-        """One agent's policy step; here PPO epochs maximising E[min(r w, clip(r) w)] + entropy bonus + extra.
+        """One agent's policy step; here PPO epochs maximising E[min(r w, clip(r) w)] + entropy + incentive.
 
         `weights` is the advantage, times HAPPO's factor M for sequential algorithms (Eq. 1-2).
         `ratio_scale` (fixed, per sample) multiplies r inside the clip (A2PO: the preceding agents' clipped
-        joint ratio); `clip` replaces train.clip (A2PO's per-position clipping parameter); `extra` is an
-        intrinsic term maximised beside the surrogate at every gradient step (MADPO's divergence).
+        joint ratio); `clip` replaces train.clip (A2PO's per-position clipping parameter); `incentive` is an
+        intrinsic term maximised beside the surrogate at every gradient step (MADPO's divergence), as the
+        incentive monitor hands it over (madpo/algos/monitor.py).
         """
         train, actor, optim = self.train_cfg, self.actors[agent], self.actor_optims[agent]
         clip = train.clip if clip is None else clip
         entropy_coef = self.cfg.algo.get("entropy_coef", 0.0)
         stats = Stats()
-        first_step = True
-        inputs = actor.prepared(obs)  # once: the observations do not change within the update
+        obs = actor.normalised(obs)  # once: the observations do not change within the update
         for _ in range(train.ppo_epochs):
             for mb in self.minibatches(obs.shape[0], train.num_minibatches):
-                mean = actor.mean_of_prepared(inputs[mb])
+                mean = actor(obs[mb])
                 log_probs = gaussian_log_prob(actions[mb], mean, actor.log_std)
                 ratio = torch.exp(log_probs - old_log_probs[mb])
                 if ratio_scale is not None:
@@ -253,23 +269,16 @@ class Algorithm:
                 policy_loss = -torch.min(ratio * w, ratio.clamp(1.0 - clip, 1.0 + clip) * w).mean()
                 entropy = actor.entropy()
                 loss = policy_loss - entropy_coef * entropy
-                term = None
-                if extra is not None:  # the whole batch's means are offered to the term (minibatch: none)
-                    term = extra(mean if isinstance(mb, slice) else None)
-                measure = term is not None and first_step  # the term's weight, once per agent
-                if measure:  # the term's own graph is small: its backward, not the surrogate's
-                    surrogate, term_grads = loss, extra.gradients(term)
-                if term is not None:
-                    loss = loss - term
+                if incentive is not None:  # the whole batch's means are offered to the term (minibatch: none)
+                    loss = loss - incentive(loss, mean if isinstance(mb, slice) else None)
                 check_finite(loss, f"{M.LOSS_POLICY} of agent {agent}")
                 optim.zero_grad(set_to_none=True)
                 loss.backward()
-                if measure:
-                    stats.add_for_agent(agent, incentive_strength(actor, surrogate, term, term_grads))
+                if incentive is not None:
+                    incentive.measure()
                 grad_norm = nn.utils.clip_grad_norm_(actor.parameters(), train.max_grad_norm)
                 check_finite(grad_norm, f"{M.GRAD_NORM_ACTOR} of agent {agent}")
                 optim.step()
-                first_step = False
                 stats.add(
                     {
                         M.LOSS_POLICY: policy_loss.item(),
@@ -278,8 +287,10 @@ class Algorithm:
                         M.CLIP_FRACTION: ((ratio - 1.0).abs() > clip).float().mean().item(),
                     }
                 )
+        if incentive is not None:
+            incentive.finish()
         with torch.no_grad():
-            new_log_probs = actor.log_prob_of_prepared(inputs, actions)
+            new_log_probs = actor.log_prob(obs, actions)
             stats.add({M.KL_OLD: sample_kl(new_log_probs, old_log_probs).item()})
         return ActorStep(stats.means(), new_log_probs)
 
@@ -330,6 +341,7 @@ class Algorithm:
             "rng": self.rng.bit_generator.state,
             "generator": self.generator.get_state(),
             "extra": self.extra_state(),
+            "updates": self.updates,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -343,6 +355,7 @@ class Algorithm:
         self.rng.bit_generator.state = state["rng"]
         self.generator.set_state(state["generator"])
         self.load_extra_state(state["extra"])
+        self.updates = int(state.get("updates", 0))
 
     def extra_state(self) -> Any:
         """Algorithm-specific state kept across iterations (MADPO: the previous iteration's samples)."""

@@ -21,16 +21,20 @@ No entropy bonus (HARL's hatrpo has none); the whole batch is one step (no minib
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from madpo import metrics as M
-from madpo.algos.base import ActorStep, ExtraTerm, check_finite, register, sample_kl
+from madpo.algos.base import ActorStep, check_finite, register, sample_kl
 from madpo.algos.happo import HAPPO
 from madpo.divergence import gaussian_kl
 from madpo.nets import GaussianActor, MeanTangents, gaussian_log_prob
+
+if TYPE_CHECKING:
+    from madpo.algos.monitor import MonitoredIncentive
 
 # HATRPO's own diagnostics (means over agents): the trust region's measured KL and how often a step is kept.
 TRUST_KL = "trust/kl"  # closed-form KL(pi_old || pi_new) after the accepted step (0 when rejected)
@@ -63,7 +67,7 @@ def fisher_vector_product(
 ) -> Callable[[Tensor], Tensor]:
     """v -> (F + damping I) v over [*actor.mean_net.parameters(), actor.std_param], at the current parameters.
 
-    `mean` is the actor's mean on obs with its graph (actor(obs), or mean_of_prepared on it), which every
+    `mean` is the actor's mean on obs with its graph (actor(obs) or from normalised obs), which every
     product's backward pass reuses (retain_graph).
 
     F is the Hessian of mean_n KL(pi_old(.|o_n) || pi_theta(.|o_n)) at theta = theta_old. There the KL's
@@ -104,11 +108,11 @@ class HATRPO(HAPPO):
         weights: Tensor,
         ratio_scale: Tensor | None = None,
         clip: float | None = None,
-        extra: ExtraTerm | None = None,
+        incentive: MonitoredIncentive | None = None,
     ) -> ActorStep:
         """HAPPO's per-agent step, here one KL-constrained trust-region step on `weights` = M x advantage.
 
-        HAPPO passes no ratio scale, clip or extra term; a trust region has no use for them.
+        HAPPO passes no ratio scale, clip or incentive; a trust region has no use for them.
         """
         algo = self.cfg.algo  # read once: OmegaConf lookups are slow in loops
         delta, damping = float(algo.kl_threshold), float(algo.cg_damping)
@@ -116,8 +120,8 @@ class HATRPO(HAPPO):
         actor = self.actors[agent]
         params = [*actor.mean_net.parameters(), actor.std_param]  # fisher_vector_product's order
         old_params = parameters_to_vector(params).detach()
-        inputs = actor.prepared(obs)  # once: the observations do not change within the update
-        mean = actor.mean_of_prepared(inputs)  # with its graph: the gradient and every product use it
+        inputs = actor.normalised(obs)  # once: the observations do not change within the update
+        mean = actor(inputs)  # with its graph: the gradient and every product use it
         old_mean, old_log_std = mean.detach(), actor.log_std.detach().clone()
 
         def surrogate_of(mean: Tensor) -> tuple[Tensor, Tensor]:
@@ -140,7 +144,7 @@ class HATRPO(HAPPO):
             with torch.no_grad():
                 for _ in range(algo.line_search_steps):
                     vector_to_parameters(old_params + fraction * full_step, params)
-                    trial_mean = actor.mean_of_prepared(inputs)  # one pass for the surrogate and the KL
+                    trial_mean = actor(inputs)  # one pass for the surrogate and the KL
                     trial, new_log_probs = surrogate_of(trial_mean)
                     improvement = float(trial - objective)
                     kl_new = float(gaussian_kl(old_mean, old_log_std, trial_mean, actor.log_std).mean())
@@ -155,7 +159,7 @@ class HATRPO(HAPPO):
         with torch.no_grad():
             if not accepted:
                 vector_to_parameters(old_params, params)
-                kl_new, new_log_probs = 0.0, actor.log_prob_of_prepared(inputs, actions)
+                kl_new, new_log_probs = 0.0, actor.log_prob(inputs, actions)
             assert new_log_probs is not None
             loss = -(torch.exp(new_log_probs - old_log_probs) * weights).mean()
             stats = {

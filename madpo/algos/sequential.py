@@ -7,8 +7,9 @@ agent's objective (HAPPO: the factor M of Eq. 2; A2PO: a truncated trace and a c
 actors the critic is trained once. A subclass says only what differs:
 
 - `agent_objective`: the per-sample weights (and ratio scale, clip) of one agent's surrogate;
-- `extra_term`: an intrinsic term in that agent's objective (MADPO's divergence), None for none;
-- `begin_iteration` / `end_iteration`: what the iteration's extra terms share, and what is kept of it;
+- `incentive_for`: an intrinsic term in that agent's objective (MADPO's divergence), None for none; the
+  incentive monitor (madpo/algos/monitor.py) measures it;
+- `begin_iteration` / `end_iteration`: what the iteration's incentives share, and what is kept of it;
 - `update_actor` (madpo/algos/base.py): the per-agent step itself (PPO epochs; HATRPO's trust region).
 """
 
@@ -20,7 +21,8 @@ import torch
 from torch import Tensor
 
 from madpo import metrics as M
-from madpo.algos.base import Algorithm, ExtraTerm, Stats
+from madpo.algos.base import ActorStep, Algorithm, Incentive, NonFiniteLoss, Stats
+from madpo.algos.monitor import IncentiveMonitor, MonitoredIncentive
 from madpo.data import Batch
 
 
@@ -44,18 +46,47 @@ class AgentObjective(NamedTuple):
 class Sequential(Algorithm):
     """Agents update one after another; each sees the ones updated before it through `Preceding`."""
 
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.monitor = IncentiveMonitor(self.cfg.algo)  # measures the incentive of algorithms that have one
+
     def update(self, batch: Batch) -> dict[str, float]:
         advantages = self.normalized_advantages(batch)
         order = self.update_order(batch)
         context = self.begin_iteration(batch)
+        self.monitor.begin_iteration(self.updates)
         ones = torch.ones_like(advantages)
         preceding = Preceding(ones, torch.zeros_like(advantages), None)
         stats = Stats()
-        for position, agent in enumerate(order):
-            objective = self.agent_objective(batch, advantages, position, agent, preceding)
-            extra = self.extra_term(context, batch, agent, preceding.agent)
-            obs, actions, old_log_probs = batch.obs[agent], batch.actions[agent], batch.old_log_probs[agent]
-            step = self.update_actor(
+        try:
+            for position, agent in enumerate(order):
+                objective = self.agent_objective(batch, advantages, position, agent, preceding)
+                incentive = self.incentive_for(context, batch, agent, preceding.agent)
+                step = self.actor_step(batch, agent, objective, incentive)
+                stats.add(step.stats)
+                if position == len(order) - 1:
+                    stats.add({M.FACTOR_MEAN: objective.factor.mean().item()})
+                with torch.no_grad():  # this agent's updated ratio joins the preceding agents'
+                    log_ratio = step.log_probs - batch.old_log_probs[agent]
+                    preceding = Preceding(
+                        preceding.factor * torch.exp(log_ratio), preceding.log_ratio + log_ratio, agent
+                    )
+        except NonFiniteLoss as exc:
+            raise self.monitor.explain(exc) from None
+        finally:
+            self.updates += 1
+        diagnostics = self.end_iteration(context) | self.monitor.end_iteration()
+        stats.add(self.update_critic(batch))
+        return stats.means() | diagnostics
+
+    def actor_step(
+        self, batch: Batch, agent: int, objective: AgentObjective, incentive: Incentive | None
+    ) -> ActorStep:
+        """`update_actor` on the agent's batch and objective, with its incentive through the monitor."""
+        obs, actions, old_log_probs = batch.obs[agent], batch.actions[agent], batch.old_log_probs[agent]
+
+        def step(term: MonitoredIncentive | None) -> ActorStep:
+            return self.update_actor(
                 agent,
                 obs,
                 actions,
@@ -63,19 +94,14 @@ class Sequential(Algorithm):
                 objective.weights,
                 objective.ratio_scale,
                 objective.clip,
-                extra,
+                term,
             )
-            stats.add(step.stats)
-            if position == len(order) - 1:
-                stats.add({M.FACTOR_MEAN: objective.factor.mean().item()})
-            with torch.no_grad():  # this agent's updated ratio joins the preceding agents'
-                log_ratio = step.log_probs - old_log_probs
-                preceding = Preceding(
-                    preceding.factor * torch.exp(log_ratio), preceding.log_ratio + log_ratio, agent
-                )
-        diagnostics = self.end_iteration(context)
-        stats.add(self.update_critic(batch))
-        return stats.means() | diagnostics
+
+        if incentive is None:
+            return step(None)
+        actor, optim = self.actors[agent], self.actor_optims[agent]
+        rollout = (batch.old_means[agent], batch.old_log_std[agent])
+        return self.monitor.step(agent, actor, optim, self.generator, incentive, step, *rollout, obs)
 
     # ---- hooks: a subclass overrides what its algorithm changes -------------------------------------
     def update_order(self, batch: Batch) -> list[int]:
@@ -89,11 +115,13 @@ class Sequential(Algorithm):
         raise NotImplementedError
 
     def begin_iteration(self, batch: Batch) -> Any:
-        """What this iteration's extra terms share (None: no extra term); called before the first agent."""
+        """What this iteration's incentives share (None: no incentive); called before the first agent."""
         return None
 
-    def extra_term(self, context: Any, batch: Batch, agent: int, preceding: int | None) -> ExtraTerm | None:
-        """`agent`'s intrinsic term this iteration (`preceding`: the agent updated just before it)."""
+    def incentive_for(
+        self, context: Any, batch: Batch, agent: int, preceding: int | None
+    ) -> Incentive | None:
+        """`agent`'s incentive this iteration (`preceding`: the agent updated just before it)."""
         return None
 
     def end_iteration(self, context: Any) -> dict[str, float]:

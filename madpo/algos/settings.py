@@ -19,11 +19,17 @@ from madpo.checks import COUNT, NONNEGATIVE, OPEN_UNIT, POSITIVE, UNIT, Bound, C
 ORDERS = ("random", "default", "specialization")  # the sequential algorithms' update orders
 INCENTIVES = ("cs", "kl", "entropy", "none")  # MADPO's intrinsic term (paper Fig. 5)
 KERNEL_ACTIONS = ("executed", "raw")  # what MADPO's action kernels compare
+PRECEDING_SAMPLES = ("fresh", "stored")  # MADPO's samples of the preceding agent's policy
 
 
 def bounded(bound: Bound) -> Any:
     """A numeric setting with its type and range."""
     return field(metadata={"bound": bound})
+
+
+def optional(bound: Bound) -> Any:
+    """A numeric setting that may also be null (None)."""
+    return field(metadata={"bound": bound, "optional": True})
 
 
 def one_of(*choices: str) -> Any:
@@ -65,6 +71,8 @@ class AlgoSettings:
             if name not in algo:
                 raise ConfigError(f"{key}: missing; algorithm {cls.name!r} needs it")
             value = algo[name]
+            if value is None and spec.metadata.get("optional"):
+                continue
             if "bound" in spec.metadata:
                 bound = spec.metadata["bound"]
                 require(bound.admits(value), key, value, bound.what)
@@ -119,24 +127,28 @@ class A2POSettings(AlgoSettings):
 
 @settings
 @dataclass(frozen=True)
-class MADPOSettings(AlgoSettings):
+class MADPOSettings(HAPPOSettings):
+    """HAPPO's settings plus the incentive's; docs/baselines.md says which go beyond the paper."""
+
     name = "madpo"
-    order: str = one_of(*ORDERS)
-    entropy_coef: float = bounded(NONNEGATIVE)
     incentive: str = one_of(*INCENTIVES)
     lam: float = bounded(UNIT)
     sigma: float = bounded(POSITIVE)
     divergence_samples: int = bounded(Bound(integer=True, low=2))  # a kernel estimate needs two samples
     kernel_actions: str = one_of(*KERNEL_ACTIONS)
     runaway_factor: float = bounded(POSITIVE)
+    state_sigma: float | None = optional(POSITIVE)  # the state kernels' width (null: sigma)
+    action_sigma: float | None = optional(POSITIVE)  # the action kernels' width (null: sigma)
+    incentive_coef: float = bounded(POSITIVE)  # multiplies lam / sigma and (1 - lam) / sigma
+    incentive_target: float | None = optional(POSITIVE)  # rho: grad norm rho x the surrogate's (null: off)
+    preceding_samples: str = one_of(*PRECEDING_SAMPLES)
+    effect_every: int = bounded(Bound(integer=True, low=0))  # updates between effect measurements (0: off)
 
 
 @settings
 @dataclass(frozen=True)
-class ReleasedMADPOSettings(AlgoSettings):
+class ReleasedMADPOSettings(HAPPOSettings):
     name = "madpo_released"
-    order: str = one_of(*ORDERS)
-    entropy_coef: float = bounded(NONNEGATIVE)
     lam: float = bounded(UNIT)
     sigma: float = bounded(POSITIVE)
     div_coef: float = bounded(POSITIVE)

@@ -20,3 +20,19 @@ kernel_actions: executed
 # A raw-kernel estimate above this many times the most that executed actions can give ends the run with
 # a diagnosis instead of running on into nan.
 runaway_factor: 10.0
+# Beyond the paper (docs/baselines.md). One sigma sets the state kernels, the action kernels and, through
+# lam / sigma, the term's weight at once; these separate them. null: sigma.
+state_sigma: null
+action_sigma: null
+# Multiplies lam / sigma and (1 - lam) / sigma without moving the kernels.
+incentive_coef: 1.0
+# rho: set the coefficient each iteration, per agent, so the term's gradient norm is rho times the
+# surrogate's on the agent's first gradient step (bounded; logged as incentive/coef). null: off.
+incentive_target: null
+# The preceding agent's samples: fresh (drawn from its updated actor at this iteration's states) or
+# stored (its actions in this iteration's batch: Algorithm 1, line 7).
+preceding_samples: fresh
+# Every this many updates the incentive monitor repeats each agent's update without the term from the
+# same start and logs how much the term changed it (incentive/effect); 0: never. It does not change
+# training.
+effect_every: 25
