@@ -30,7 +30,6 @@ from harness.report.context import (
     ReportResult,
 )
 from harness.report.curves import METRICS
-from harness.report.incentive import incentive_section
 from harness.report.marl_eval import FILE_NAME as MARL_EVAL_FILE
 from harness.report.marl_eval import MarlEvalError, write_marl_eval
 from harness.report.normalize import MODES
@@ -38,6 +37,7 @@ from harness.report.runs import ReportData, ReportDataError, load_sweeps
 from harness.report.sections.coverage import coverage
 from harness.report.sections.curves import iqm_curves, per_task_curves
 from harness.report.sections.final_scores import final_scores
+from harness.report.sections.incentive import incentive
 from harness.report.sections.studies import studies
 from harness.report.sections.wall_time import wall_time
 from harness.sweep import MAX_NAME_LENGTH, NAME_RE
@@ -103,7 +103,7 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
             iqm_curves(ctx)
         final_scores(ctx)
         studies(ctx)
-        incentive_section(data, ctx.save_figure, ctx.save_table, ctx.warn)
+        incentive(ctx)
         wall_time(ctx)
         coverage(ctx)
         result = ctx.result

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -102,6 +103,64 @@ def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols:
     return fig
 
 
+@dataclass
+class LogPanel:
+    """One subplot of positive values on a log axis against env steps: a line per label, and horizontal
+    levels (value, what it marks) drawn across it."""
+
+    title: str
+    ylabel: str
+    lines: dict[str, tuple[np.ndarray, np.ndarray]]  # label -> (steps, values)
+    levels: list[tuple[float, str]] = field(default_factory=list)
+    note: str = ""
+
+
+LEVEL_STYLES = (":", "--", "-.")  # a panel's levels, lowest first
+
+
+def log_figure(panels: list[LogPanel], suptitle: str, max_cols: int = 3) -> Figure:
+    """Lines (with a marker per point: the values may be few per run) on a log y axis, one panel each;
+    values that are not positive cannot be drawn there and are left out (the tables print them)."""
+    rows, cols = _grid(len(panels), max_cols)
+    width = max(4.4 * cols, 7.0)
+    fig, axes = plt.subplots(rows, cols, figsize=(width, 3.4 * rows + 0.8), squeeze=False)
+    labels = sorted({label for p in panels for label in p.lines}, key=label_order)
+    colors = colors_for(labels)
+    for ax, panel in zip(axes.flat, panels, strict=False):
+        for label in sorted(panel.lines, key=label_order):
+            steps, values = (np.asarray(a, dtype=float) for a in panel.lines[label])
+            shown = np.where(values > 0, values, np.nan)
+            ax.plot(steps, shown, color=colors[label], lw=1.4, marker="o", ms=2.5, label=label)
+        for (value, text), style in zip(sorted(panel.levels), LEVEL_STYLES, strict=False):
+            ax.axhline(value, color="0.2", ls=style, lw=0.9)
+            ax.annotate(
+                text,
+                xy=(1.0, value),
+                xycoords=("axes fraction", "data"),
+                xytext=(-3, 2),
+                textcoords="offset points",
+                ha="right",
+                va="bottom",
+                fontsize=7,
+                color="0.3",
+            )
+        ax.set_yscale("log")
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(panel.ylabel, fontsize=8)
+        ax.grid(alpha=0.3)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        if panel.note:
+            ax.text(0.02, 0.02, panel.note, transform=ax.transAxes, va="bottom", fontsize=7, color="0.35")
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    height = fig.get_figheight()
+    legend_rows = _legend(fig, labels, colors, width) if labels else 0
+    fig.suptitle(suptitle, fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
+    return fig
+
+
 OFF_SCALE_FACTOR = 10.0  # a line reaching this many times the other lines' span beyond them is off scale
 
 
@@ -140,7 +199,8 @@ def off_scale_lines(lines: dict[str, Estimate]) -> tuple[tuple[float, float] | N
 def _legend(fig: Figure, labels: list[str], colors: dict[str, str], width: float) -> int:
     handles = [plt.Line2D([], [], color=colors[label], lw=2) for label in labels]
     longest = max(len(label) for label in labels)
-    ncol = max(1, min(len(labels), int(width / (0.5 + 0.065 * longest))))
+    # inches per entry at fontsize 9: handle and spacing about 0.8, a character about 0.07
+    ncol = max(1, min(len(labels), int(width / (0.8 + 0.07 * longest))))
     fig.legend(
         handles,
         labels,
@@ -153,11 +213,18 @@ def _legend(fig: Figure, labels: list[str], colors: dict[str, str], width: float
     return math.ceil(len(labels) / ncol)
 
 
-def label_order(label: str) -> tuple[int, str]:
-    # MADPO first, then the baselines in the paper's order, then anything else.
+_NUMBER = re.compile(r"(\d+(?:\.\d+)?(?:e[+-]?\d+)?)")
+
+
+def label_order(label: str) -> tuple[int, tuple[str | float, ...]]:
+    """MADPO first, then the baselines in the paper's order, then anything else; within one algorithm the
+    labels in order, with the numbers in them compared as numbers ('MADPO σ=3' before 'MADPO σ=10')."""
     order = ["madpo", "happo", "hatrpo", "mappo", "a2po"]
     head = label.split(" ")[0].lower()
-    return (order.index(head) if head in order else len(order), label)
+    # re.split with a group alternates text and number: positions keep their type, so tuples compare
+    parts = _NUMBER.split(label)
+    key = tuple(float(part) if i % 2 else part for i, part in enumerate(parts))
+    return (order.index(head) if head in order else len(order), key)
 
 
 def interval_figure(

@@ -28,6 +28,13 @@ def arm_lines(ctx: ReportContext) -> dict[str, dict[str, list[Curve]]]:
     return by_label(ctx.main, lambda c: ctx.arm(c.run))
 
 
+def finished_finals(ctx: ReportContext, curves: list[Curve]) -> np.ndarray:
+    """The raw final scores (ctx.final) of those of `curves` whose runs finished, in their order; an arm's
+    final return is their mean (the final-score table's point, and the incentive table's)."""
+    scores = np.array([ctx.final(c) for c in curves], dtype=float)
+    return scores[np.isfinite(scores)]
+
+
 def final_matrix(
     ctx: ReportContext, by_task: dict[str, list[Curve]], tasks: list[str]
 ) -> tuple[np.ndarray, list[str]]:

@@ -11,7 +11,7 @@ from harness.report import figures, stats, tables
 from harness.report.context import FINAL, ReportContext
 from harness.report.curves import Curve
 from harness.report.labels import ordered_tasks
-from harness.report.sections.estimates import arm_lines, final_matrix
+from harness.report.sections.estimates import arm_lines, final_matrix, finished_finals
 
 
 def final_scores(ctx: ReportContext) -> None:
@@ -70,8 +70,7 @@ def _per_task_table(ctx: ReportContext, lines: dict[str, dict[str, list[Curve]]]
         row = {"task": task}
         for label in sorted(lines, key=figures.label_order):
             curves = lines[label].get(task, [])
-            scores = np.array([ctx.final(c) for c in curves])
-            done = scores[np.isfinite(scores)]
+            done = finished_finals(ctx, curves)
             if done.size == 0:
                 row[label] = "n/a" if not curves else f"n/a (0/{len(curves)} finished)"
                 continue
