@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from madpo import plugins
 from madpo.algos.settings import settings_of
 from madpo.checks import (
     COUNT,
@@ -35,16 +36,41 @@ CONF_DIR = Path(__file__).parent / "conf"
 ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
 
 
+def config_dirs() -> list[Path]:
+    """Where config groups are found: madpo/conf, then the directories plugins add (madpo/plugins.py)."""
+    try:
+        return [CONF_DIR, *plugins.config_dirs()]
+    except plugins.PluginError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def group_options(group: str) -> list[str]:
+    """The choices of config group `group` (algo, budget, preset, env, ...) in every config directory."""
+    return sorted({p.stem for root in config_dirs() for p in (root / group).glob("*.yaml")})
+
+
 def algorithms() -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / "algo").glob("*.yaml"))
+    return group_options("algo")
 
 
 def budgets() -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / "budget").glob("*.yaml"))
+    return group_options("budget")
 
 
 def presets() -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / "preset").glob("*.yaml"))
+    return group_options("preset")
+
+
+def _compose(overrides: list[str]) -> DictConfig:
+    """Hydra's composition of the root config, searching the plugins' config directories too."""
+    extra = config_dirs()[1:]
+    search = [f"hydra.searchpath=[{','.join(repr(d.as_uri()) for d in extra)}]"] if extra else []
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(config_name="config", overrides=search + overrides)
+    finally:
+        GlobalHydra.instance().clear()
 
 
 def _group_choice(overrides: list[str], group: str) -> str | None:
@@ -112,12 +138,7 @@ def _override_error(exc: Exception, overrides: list[str]) -> str:
 
 def _known_keys(overrides: list[str]) -> list[str]:
     groups = [o for o in overrides if o.split("=")[0] in ("algo", "env", "budget", "preset")]
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose(config_name="config", overrides=groups)
-    finally:
-        GlobalHydra.instance().clear()
+    cfg = _compose(groups)
     keys: list[str] = []
 
     def walk(node: Any, prefix: str) -> None:
@@ -137,15 +158,12 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     """
     overrides = list(overrides)
     _check_override_syntax(overrides)
+    config_dirs()  # loads the plugins, whose scenarios, algorithms and config groups the checks know
     _check_choices(overrides)
-    GlobalHydra.instance().clear()
     try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            cfg = compose(config_name="config", overrides=overrides)
+        cfg = _compose(overrides)
     except Exception as exc:  # Hydra raises several exception types for bad overrides
         raise ConfigError(_override_error(exc, overrides)) from None
-    finally:
-        GlobalHydra.instance().clear()
     try:
         resolved = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
     except Exception as exc:
@@ -260,6 +278,18 @@ def to_yaml(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml(cfg, sort_keys=True)
 
 
+# Keys added to MADPO's settings after runs were made, with the values that reproduce those runs. The
+# effect measurement does not change training, so an older run is adopted with it as configured today.
+MADPO_ADDED_KEYS: dict[str, Any] = {
+    "state_sigma": None,
+    "action_sigma": None,
+    "incentive_coef": 1.0,
+    "incentive_target": None,
+    "preceding_samples": "fresh",
+    "effect_every": 25,
+}
+
+
 def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
     """A resolved config written under an older layout of the tree, in today's layout: the same run.
 
@@ -275,6 +305,11 @@ def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
         # algo.sigma hold the resolved values).
         env.pop("lam", None)
         env.pop("sigma", None)
+    algo = upgraded.get("algo")
+    if isinstance(algo, dict) and algo.get("name") == "madpo":
+        # MADPO's knobs beyond the paper were added with defaults that leave a run as it was
+        for key, default in MADPO_ADDED_KEYS.items():
+            algo.setdefault(key, default)
     return upgraded
 
 

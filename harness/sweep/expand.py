@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
 from harness.sweep.language import Grid, Override, Pattern, SweepError, SweepSpec, sweep_error
-from madpo.config import CONF_DIR, ConfigError, compose_config, is_number, to_yaml, validate
+from madpo.config import ConfigError, compose_config, config_dirs, is_number, to_yaml, validate
 
 FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
@@ -109,7 +109,7 @@ def seed_is_independent() -> bool:
     replaced and validated again, which saves a Hydra composition (~60 ms) per seed on big grids.
     """
     pattern = re.compile(r"\$\{[^}]*\bseed\b")
-    return not any(pattern.search(p.read_text()) for p in CONF_DIR.rglob("*.yaml"))
+    return not any(pattern.search(p.read_text()) for root in config_dirs() for p in root.rglob("*.yaml"))
 
 
 class _Composer:

@@ -1,4 +1,5 @@
-"""The algorithm registry: every module in this package registers its classes with `@register`.
+"""The algorithm registry: every module in this package registers its classes with `@register`, and so
+do the plugins named in MADPO_PLUGINS (madpo/plugins.py; examples/new_algorithm/ is one).
 
 The algorithm modules import torch; they are loaded when an algorithm is first built or listed, so that
 `madpo.algos.settings` (read whenever a config is composed) stays torch-free.
@@ -11,6 +12,8 @@ import pkgutil
 from typing import TYPE_CHECKING, Any
 
 from omegaconf import DictConfig
+
+from madpo import plugins
 
 if TYPE_CHECKING:
     from madpo.algos.base import Algorithm
@@ -30,6 +33,7 @@ def _registry() -> dict[str, type[Algorithm]]:
     for module in pkgutil.iter_modules(__path__):
         if module.name not in _SUPPORT:
             importlib.import_module(f"{__name__}.{module.name}")
+    plugins.load()  # algorithms registered from outside the package (madpo/plugins.py)
     return REGISTRY
 
 
