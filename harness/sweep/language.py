@@ -445,6 +445,6 @@ def _parse_grid(
 
 
 def _all_scenarios() -> tuple[str, ...]:
-    from madpo.envs.catalog import ISAAC_DEXHANDS_SCENARIOS, runnable_scenarios
+    from madpo.envs.catalog import all_scenarios
 
-    return runnable_scenarios() + ISAAC_DEXHANDS_SCENARIOS
+    return all_scenarios()

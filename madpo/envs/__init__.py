@@ -1,17 +1,27 @@
-"""Environments: the Multi-Agent MuJoCo scenarios of the paper (Table 2) as batched vector envs."""
+"""Environments: the paper's scenarios (Multi-Agent MuJoCo, the Bi-DexHands ports) and any a plugin adds, as
+batched vector envs. The scenario registry is madpo.envs.catalog."""
 
 from __future__ import annotations
 
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from madpo.envs.catalog import ACTION_MAPS, ScenarioError, check_scenario
+from madpo.envs.catalog import ScenarioError, VecEnv, check_scenario, scenario_family
 
 if TYPE_CHECKING:
     from madpo.envs.dexhands import DexHandsVecEnv
     from madpo.envs.vec_env import MaMuJoCoVecEnv, VecStep
 
-__all__ = ["DexHandsVecEnv", "MaMuJoCoVecEnv", "ScenarioError", "VecStep", "check_scenario", "make_vec_env"]
+__all__ = [
+    "DexHandsVecEnv",
+    "MaMuJoCoVecEnv",
+    "ScenarioError",
+    "VecEnv",
+    "VecStep",
+    "check_scenario",
+    "make_vec_env",
+    "scenario_family",
+]
 
 # The vector envs import MuJoCo and torch (about a second); the names of scenarios (madpo.envs.catalog,
 # read by `madpo --help`, `status` and the config checks) must not pay for that, so they load on first use.
@@ -36,8 +46,9 @@ def make_vec_env(
     seed: int = 0,
     max_episode_steps: int = 1000,
     action_map: str = "clip",
-) -> MaMuJoCoVecEnv | DexHandsVecEnv:
-    """`n_envs` copies of scenario `name` (e.g. "HalfCheetah-6x1") stepped together in this process.
+) -> VecEnv:
+    """`n_envs` copies of scenario `name` (e.g. "HalfCheetah-6x1") stepped together in this process, built by
+    the factory of the scenario's family (madpo.envs.catalog).
 
     obs_mode "global": every agent sees the full state plus a one-hot agent id (the HARL/MADPO setting);
     "local": MaMuJoCo's per-agent observation of joints within `agent_obsk` hops. The same seed gives the
@@ -46,12 +57,12 @@ def make_vec_env(
     Raises ScenarioError (unknown or Isaac Gym scenario, checked first) or
     ValueError (bad argument), each with a one-line message.
     """
-    check_scenario(name)
-    from madpo.envs.dexhands import DexHandsVecEnv
-    from madpo.envs.vec_env import MaMuJoCoVecEnv
-
-    if name.startswith("MuJoCo-ShadowHand"):  # the Bi-DexHands ports (madpo/envs/dexhands)
-        if action_map not in ACTION_MAPS:
-            raise ValueError(f"action_map must be one of {', '.join(ACTION_MAPS)}, got {action_map!r}")
-        return DexHandsVecEnv(name, n_envs, obs_mode, agent_obsk, seed, max_episode_steps)
-    return MaMuJoCoVecEnv(name, n_envs, obs_mode, agent_obsk, seed, max_episode_steps, action_map)
+    return check_scenario(name).build(
+        name,
+        n_envs=n_envs,
+        obs_mode=obs_mode,
+        agent_obsk=agent_obsk,
+        seed=seed,
+        max_episode_steps=max_episode_steps,
+        action_map=action_map,
+    )

@@ -8,17 +8,12 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from madpo.envs.catalog import (
-    ISAAC_DEXHANDS_SCENARIOS,
-    MAMUJOCO_SCENARIOS,
-    MUJOCO_DEXHANDS_SCENARIOS,
-    OBS_MODES,
-    check_scenario,
-)
+from madpo.envs.catalog import OBS_MODES, all_scenarios, family_of
 
-# Every scenario's dims at the default depth, as scenario_info builds them: `madpo envs` reads this instead
-# of building 26 environments (seconds). tests/test_envs.py checks it against the live build; remake it
-# with `python -m madpo.envs.info --write` when a scenario or gymnasium-robotics changes.
+# Every built-in scenario's dims at the default depth, as scenario_info builds them: `madpo envs` reads this
+# instead of building every scenario (seconds), and builds any scenario it lacks (a plugin's). A cache, not a
+# registration: tests/test_envs.py checks it against the live build; remake it with
+# `python -m madpo.envs.info --write` when a scenario or gymnasium-robotics changes.
 DIMS_FILE = Path(__file__).with_name("scenario_dims.json")
 DEFAULT_AGENT_OBSK = 1
 
@@ -37,19 +32,14 @@ class ScenarioInfo:
     note: str = ""
 
 
-def all_scenarios() -> tuple[str, ...]:
-    return MAMUJOCO_SCENARIOS + MUJOCO_DEXHANDS_SCENARIOS + ISAAC_DEXHANDS_SCENARIOS
-
-
 @functools.cache
 def scenario_info(name: str, agent_obsk: int = 1) -> ScenarioInfo:
     """Dims of `name` in every observation mode (local ones at neighbourhood depth `agent_obsk`)."""
-    if name in ISAAC_DEXHANDS_SCENARIOS:
-        return ScenarioInfo(name, "isaac-dexhands", False, note="needs Isaac Gym")
-    check_scenario(name)  # unknown names raise the catalog's one-line message
+    family = family_of(name)  # unknown names raise the catalog's one-line message
+    if not family.runnable:
+        return ScenarioInfo(name, family.suite, False, note=family.note)
     from madpo.envs import make_vec_env  # MuJoCo and torch: only when dims are built
 
-    suite = "mamujoco" if name in MAMUJOCO_SCENARIOS else "mujoco-dexhands"
     obs_dims = {}
     for mode in OBS_MODES:
         venv = make_vec_env(name, n_envs=1, obs_mode=mode, agent_obsk=agent_obsk)
@@ -57,7 +47,7 @@ def scenario_info(name: str, agent_obsk: int = 1) -> ScenarioInfo:
         venv.close()
     return ScenarioInfo(
         name=name,
-        suite=suite,
+        suite=family.suite,
         runnable=True,
         n_agents=int(venv.n_agents),
         act_dims=tuple(int(d) for d in venv.act_dims),

@@ -12,6 +12,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from madpo.envs.catalog import ACTION_MAPS
 from madpo.envs.dexhands import formulas
 from madpo.envs.dexhands.scene import CONTROL_DT, FINGERTIPS, HAND_PREFIXES, SUBSTEPS, TaskSpec, build_model
 from madpo.envs.scenarios import check_int
@@ -39,7 +40,9 @@ class DexHandsVecEnv:
     obs_mode "local" (the original's multi-agent split): each agent sees its own hand block and the task
     tail; "global": each agent sees the full observation plus a one-hot agent id. The critic's `state` is
     the full observation (the original's single-agent observation) in both modes. `agent_obsk` is accepted
-    for the make_vec_env signature and unused. `max_episode_steps` None means the task's own length.
+    for the make_vec_env signature and unused: the two hands share no joint, so the neighbourhood of a hand
+    at any depth is that hand. `max_episode_steps` None means the task's own length. `action_map` is
+    checked and unused: the originals clip actions to [-1, 1], which both of its values mean here.
 
     This class holds what all tasks share (hands, actions, stepping, observation layout, checkpoints).
     Each kind of task (eggs.py, doors.py, blocks.py, pen.py) subclasses it with `tasks=` its TaskSpecs and
@@ -79,7 +82,10 @@ class DexHandsVecEnv:
         agent_obsk: int = 1,
         seed: int = 0,
         max_episode_steps: int | None = None,
+        action_map: str = "clip",
     ) -> None:
+        if action_map not in ACTION_MAPS:
+            raise ValueError(f"action_map must be one of {', '.join(ACTION_MAPS)}, got {action_map!r}")
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {', '.join(OBS_MODES)}, got {obs_mode!r}")
         self.task: TaskSpec = DexHandsVecEnv.registered[name]
