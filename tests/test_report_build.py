@@ -539,3 +539,33 @@ def test_a_long_arm_label_is_cut_in_panel_notes_only() -> None:
     long = "HAPPO train.actor_lr=0.0005, train.clip=0.1, train.hidden=[128, 128, 128]"
     assert len(_short(long)) == NOTE_LABEL_WIDTH and _short(long).endswith("…")
     assert _short("HAPPO") == "HAPPO"
+
+
+def test_runs_table_and_warnings_name_arms_as_the_figures_do(tmp_path: Path) -> None:
+    """An override every arm shares (the sweep's budget.total_steps) sets no arm apart, for MADPO as for
+    HAPPO; the one that does is named by the arm label, not as JSON."""
+    results = tmp_path / "results"
+    budget = {"budget.total_steps": 10 * STEPS_PER_ITERATION}
+    for seed in (1, 2):
+        write_run(results / "map", "happo", "HalfCheetah-6x1", seed, 10, overrides=budget)
+        for sigma in (30.0, 3.0):
+            write_run(
+                results / "map",
+                "madpo",
+                "HalfCheetah-6x1",
+                seed,
+                10,
+                overrides={**budget, "algo.sigma": sigma},
+            )
+    result = build_report(ReportOptions([], reps=20, results_dir=results, reports_dir=tmp_path / "r"))
+    runs = pd.read_csv(result.directory / "table_runs.csv", keep_default_na=False)
+    assert runs[["algorithm", "overrides"]].values.tolist() == [
+        ["HAPPO", "-"],
+        ["MADPO", "σ=3"],
+        ["MADPO", "σ=30"],
+    ]
+    warnings = "\n".join(result.warnings)
+    assert "MADPO σ=30 on HalfCheetah-6x1: 2 runs with returns, fewer than 5" in warnings
+    assert "HAPPO on HalfCheetah-6x1: 2 runs with returns, fewer than 5" in warnings
+    assert not any("{" in w or "budget" in w for w in result.warnings)
+    assert "- Runs: 6 in 3 cells" in (result.directory / "index.md").read_text()

@@ -171,3 +171,22 @@ def test_runs_without_the_telemetry_add_no_section(tmp_path: Path) -> None:
     assert (
         ctx.sections == [] and ctx.result.warnings == [] and not (ctx.out / "incentive_strength.csv").exists()
     )
+
+
+def test_the_report_writes_the_section_into_its_index(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.report import build
+
+    arms = {30.0: (0.1, 0.01, 0.01), 1000.0: (0.001, 1e-4, 0.01)}
+    data = _context(tmp_path / "data", arms).data
+    monkeypatch.setattr(build, "load_sweeps", lambda *_: data)
+    options = ReportOptions(
+        ["map"], reps=20, metric="train", results_dir=tmp_path, reports_dir=tmp_path / "r"
+    )
+    result = build.build_report(options)
+    index = (result.directory / "index.md").read_text()
+    assert "### Incentive strength" in index and "![Incentive strength](incentive_strength.png)" in index
+    table = (result.directory / "incentive_strength.md").read_text()
+    assert "| MADPO σ=1000 |" in table and "negligible: the term changes the update by less than 1 %" in table
+    assert "Training episode return" in table  # the caption says which returns the final scores are

@@ -143,9 +143,9 @@ def _umask() -> int:
 
 def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: ReportContext, name: str) -> None:
     result = ctx.result
-    per_cell: dict[tuple[str, str, str], int] = {}
+    per_cell: dict[tuple[str, str], int] = {}
     for r in data.runs:
-        key = (r.algorithm, r.scenario, r.overrides_json if r.variant_overrides else "")
+        key = (ctx.arm(r), r.scenario)
         per_cell[key] = per_cell.get(key, 0) + (r.key in ctx.curves)
     counts = sorted(per_cell.values())
     with_returns = sum(counts)

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from harness.report import figures, stats, tables
 from harness.report.curves import FINAL_WINDOW, Curve, final_score, return_curves
-from harness.report.labels import arm_label, label_of, steps_label
+from harness.report.labels import label_of, steps_label, variant_label
 from harness.report.normalize import (
     REFERENCE_FILE,
     NormalizationError,
@@ -216,10 +216,16 @@ class ReportContext:
     def arm(self, run: RunRecord) -> str:
         """The run's arm label; with its budget when the report holds runs of different budgets, so the
         budgets are kept apart ('HAPPO (5e5 steps)') instead of one looking unfinished beside the other."""
-        label = arm_label(run)
+        variant = self.variant(run)
+        return f"{label_of(run.algorithm)} {variant}" if variant else label_of(run.algorithm)
+
+    def variant(self, run: RunRecord) -> str:
+        """What sets the run's arm apart from its algorithm's plain one, as the arm label says it: 'σ=30',
+        '(5e5 steps)', 'σ=30 (5e5 steps)', or '' for none."""
+        parts = [variant_label(run)]
         if self.mixed_budgets and run.budget_steps and run.sweep != REFERENCE_SWEEP:
-            label += f" ({steps_label(run.budget_steps)} steps)"
-        return label
+            parts.append(f"({steps_label(run.budget_steps)} steps)")
+        return " ".join(p for p in parts if p)
 
     def end_of(self, curve: Curve) -> float:
         """Where a run is finished: its own budget, else (a reference; a log without one) its scenario's."""

@@ -17,11 +17,17 @@ def label_of(algorithm: str) -> str:
 
 def arm_label(run: RunRecord) -> str:
     """'HAPPO', or the algorithm and the overrides that set the run apart: 'MADPO σ=30'."""
-    extra = ", ".join(
+    extra = variant_label(run)
+    return f"{label_of(run.algorithm)} {extra}" if extra else label_of(run.algorithm)
+
+
+def variant_label(run: RunRecord) -> str:
+    """The overrides that set the run apart, as its arm label names them ('σ=30', 'λ=0.2, σ=3'); '' for
+    none. Overrides every run of the report shares, and budget.*, set no run apart (variant_overrides)."""
+    return ", ".join(
         f"{OVERRIDE_NAMES.get(k, k.removeprefix('algo.'))}={fmt_value(v)}"
         for k, v in sorted(run.variant_overrides.items())
     )
-    return f"{label_of(run.algorithm)} {extra}" if extra else label_of(run.algorithm)
 
 
 def fmt_value(value: object) -> str:

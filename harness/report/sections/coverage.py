@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from harness.report import tables
+from harness.report import figures, tables
 from harness.report.context import ReportContext
 from harness.report.labels import label_of
 from harness.report.runs import RunRecord
@@ -17,12 +17,11 @@ MIN_RUNS = 5  # rliable's advice and the paper's seed count: fewer runs per cell
 
 def coverage(ctx: ReportContext) -> None:
     rows = []
+    # a cell is an arm on a task, named as every figure and table names it ('MADPO σ=30')
     cells: dict[tuple[str, str, str], list[RunRecord]] = {}
     for r in ctx.data.runs:
-        cells.setdefault(
-            (label_of(r.algorithm), r.scenario, r.overrides_json if r.variant_overrides else ""), []
-        ).append(r)
-    for (label, scenario, overrides), members in sorted(cells.items()):
+        cells.setdefault((label_of(r.algorithm), r.scenario, ctx.variant(r)), []).append(r)
+    for (label, scenario, overrides), members in sorted(cells.items(), key=_cell_order):
         with_curve = [ctx.curves[r.key] for r in members if r.key in ctx.curves]
         finished = [c for c in with_curve if np.isfinite(ctx.final(c))]
         rows.append(
@@ -42,7 +41,7 @@ def coverage(ctx: ReportContext) -> None:
             }
         )
         # counted by runs with returns: a sweep's pending cells are runs in name only
-        arm = f"{label} on {scenario}{' ' + overrides if overrides else ''}"
+        arm = f"{label}{' ' + overrides if overrides else ''} on {scenario}"
         of = f" (of {len(members)} in the sweep)" if len(with_curve) < len(members) else ""
         if not with_curve:
             ctx.warn(f"{arm}: no run has returns yet{of}; it is in no figure or table of scores")
@@ -55,10 +54,17 @@ def coverage(ctx: ReportContext) -> None:
         tables.Table(
             "table_runs",
             "Runs per cell",
-            "Every run found, by algorithm, task and overrides: runs with logged returns, runs that reached "
+            "Every run found, by algorithm, task and the overrides that set its arm apart (as the arm labels "
+            "name them; settings every run shares are none): runs with logged returns, runs that reached "
             "the final step, logs recovered from damage or truncation, and the range of last steps.",
             pd.DataFrame(rows),
         )
     )
     if ctx.coverage:
         pd.concat(ctx.coverage, ignore_index=True).to_csv(ctx.out / "coverage_curves.csv", index=False)
+
+
+def _cell_order(item: tuple[tuple[str, str, str], list[RunRecord]]) -> tuple:
+    """Cells by algorithm, task, then their arms in the report's label order (σ=3 before σ=10)."""
+    (label, scenario, overrides), _ = item
+    return (label, scenario, figures.label_order(f"{label} {overrides}".strip()))
