@@ -32,19 +32,19 @@ def record_terms(algo, monkeypatch: pytest.MonkeyPatch) -> list[tuple[int, str]]
     """Which (agent, term) pairs the CS estimator is called for (one entry per estimated term)."""
     calls: list[tuple[int, str]] = []
     agents: list[int] = []  # the agent whose term was built last: the one being updated
-    original, build = divergence.conditional_cs_divergences, algo.extra_term
+    original, build = divergence.conditional_cs_divergences, algo.incentive_for
 
-    def extra_term(context, batch, agent, preceding):
+    def incentive_for(context, batch, agent, preceding):
         agents.append(agent)
         return build(context, batch, agent, preceding)
 
-    def spy(states_p, actions_p, fixed_sides, sigma):
+    def spy(states_p, actions_p, fixed_sides, sigma, **kwargs):
         for states_q, _, _ in fixed_sides:
             term = "intra" if algo.previous is not None and states_q is algo.previous.state else "inter"
             calls.append((agents[-1], term))
-        return original(states_p, actions_p, fixed_sides, sigma)
+        return original(states_p, actions_p, fixed_sides, sigma, **kwargs)
 
-    monkeypatch.setattr(algo, "extra_term", extra_term)
+    monkeypatch.setattr(algo, "incentive_for", incentive_for)
     monkeypatch.setattr(divergence, "conditional_cs_divergences", spy)
     return calls
 
@@ -69,9 +69,11 @@ def test_preceding_agent_is_the_one_updated_just_before_in_this_iterations_order
 ) -> None:
     algo = make()
     orders, pairs = [], []
-    real_order, real_build = algo.agent_order, algo.extra_term
+    real_order, real_build = algo.agent_order, algo.incentive_for
     monkeypatch.setattr(algo, "agent_order", lambda: orders.append(real_order()) or orders[-1])
-    monkeypatch.setattr(algo, "extra_term", lambda c, b, a, p: pairs.append((a, p)) or real_build(c, b, a, p))
+    monkeypatch.setattr(
+        algo, "incentive_for", lambda c, b, a, p: pairs.append((a, p)) or real_build(c, b, a, p)
+    )
     for seed in range(4):
         algo.update(random_batch(seed=seed))
     expected = [(o[k], o[k - 1] if k else None) for o in orders for k in range(3)]
@@ -98,7 +100,7 @@ def test_the_divergence_gradient_reaches_the_current_policy() -> None:
     algo = make("algo.sigma=1.0", "algo.order=default")
     batch = random_batch(seed=6)
     algo.update(batch)  # now there are previous samples
-    incentive = algo.extra_term(algo.begin_iteration(batch), batch, 1, 0)
+    incentive = algo.incentive_for(algo.begin_iteration(batch), batch, 1, 0)
     actor = algo.actors[1]
     for a in algo.actors:
         a.zero_grad(set_to_none=True)
@@ -151,14 +153,14 @@ def test_released_preset_uses_index_order_and_an_independent_actor_one_step_earl
     assert type(algo).__name__ == "ReleasedMADPO"
     monkeypatch.setattr(algo, "agent_order", lambda: [2, 0, 1])
     inter_with: list[tuple[int, bool]] = []
-    build = algo.extra_term
+    build = algo.incentive_for
 
     def spy(context, batch, agent, preceding):
         term = build(context, batch, agent, preceding)
         inter_with.append((agent, term.preceding_log_probs is not None))
         return term
 
-    monkeypatch.setattr(algo, "extra_term", spy)
+    monkeypatch.setattr(algo, "incentive_for", spy)
     # HARL's old_actor is built with its own random weights: the very first step compares the actor with
     # an unrelated policy, and the step after with the actor itself one step earlier (much closer)
     assert not torch.equal(algo.step_earlier[0].mean_net[1].weight, algo.actors[0].mean_net[1].weight)
@@ -208,19 +210,28 @@ def test_madpo_options_are_validated(override: str, message: str) -> None:
         compose_config(["algo=madpo", "algo.variant=released"])  # the released code is algo=madpo_released
 
 
+def own_forward_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make MADPO's incentive run its own forward on the subset instead of taking rows of PPO's."""
+    from madpo.algos.base import Incentive
+    from madpo.algos.madpo import MutualDivergence
+
+    monkeypatch.setattr(
+        MutualDivergence,
+        "means",
+        lambda self, obs, batch_mean, subset: Incentive.means(self, obs, None, subset),
+    )
+
+
 def test_incentive_from_the_reused_batch_forward_equals_its_own_forward(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """MADPO takes the incentive's action means from PPO's forward on the batch (handed over by the actor
     update); the update must be what a separate forward on the subset gives, up to float rounding of the
     gradient."""
-    from madpo.algos.madpo import MADPO
-
     # sigma 1: a well-conditioned estimate (at 1e3 it is ~1e-8, all rounding noise)
     torch.manual_seed(0)  # network init draws from torch's global generator (train_run seeds it)
     reusing = make("algo.sigma=1.0")
-    assert reusing.reuses_batch_forward
-    monkeypatch.setattr(MADPO, "reuses_batch_forward", False)
+    own_forward_only(monkeypatch)
     torch.manual_seed(0)
     separate = make("algo.sigma=1.0")
     for seed in (1, 2):  # the second update has both the inter and the intra term
@@ -236,43 +247,24 @@ def test_incentive_from_the_reused_batch_forward_equals_its_own_forward(
             torch.testing.assert_close(p_reusing, p_separate, rtol=1e-5, atol=1e-6)
 
 
-def test_incentive_strength_measured_on_the_subset_equals_the_full_backward(
+def test_the_gradient_ratio_measured_on_the_subset_equals_the_full_backward(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """With the batch forward reused, the incentive's gradient for the strength metrics is carried through a
-    forward on the subset rows only; it must equal autograd's gradient through the incentive's own
-    forward (the path taken without the reuse), agent by agent."""
-    from madpo.algos.madpo import MADPO
-
+    """With the batch forward reused, the incentive's gradient for the monitor is carried through a forward
+    on the subset rows only; it must equal autograd's gradient through the incentive's own forward (the
+    path taken without the reuse), agent by agent."""
     torch.manual_seed(0)
     reusing = make("algo.sigma=1.0")
-    monkeypatch.setattr(MADPO, "reuses_batch_forward", False)
+    own_forward_only(monkeypatch)
     torch.manual_seed(0)
     separate = make("algo.sigma=1.0")
     for seed in (1, 2):
         stats_reusing = reusing.update(random_batch(seed=seed))
         stats_separate = separate.update(random_batch(seed=seed))
-        keys = [k for k in stats_separate if k.startswith((M.INCENTIVE_GRAD_RATIO, M.INCENTIVE_SHARE))]
-        assert len(keys) >= 2 * SPEC.n_agents  # mean and per agent of both, on every update
+        keys = [k for k in stats_separate if k.startswith(M.INCENTIVE_GRAD_RATIO)]
+        assert len(keys) >= 2 * SPEC.n_agents  # mean and max, over agents and per agent, on every update
         for key in keys:
             assert stats_reusing[key] == pytest.approx(stats_separate[key], rel=1e-4), key
-
-
-def test_incentive_strength_is_the_ratio_of_the_two_gradient_norms() -> None:
-    """A linear actor: surrogate w.u has gradient u, incentive |w|^2 / 2 has gradient w."""
-    from madpo.algos.base import gradients, incentive_strength
-
-    actor = torch.nn.Linear(3, 1, bias=False)
-    with torch.no_grad():
-        actor.weight.copy_(torch.tensor([[1.0, 2.0, 2.0]]))  # |w| = 3
-    u = torch.tensor([[0.0, 3.0, 4.0]])  # |u| = 5
-    surrogate = (actor.weight * u).sum()  # 14
-    incentive = 0.5 * actor.weight.square().sum()  # 4.5
-    incentive_grads = gradients(actor, incentive)
-    (surrogate - incentive).backward()
-    strength = incentive_strength(actor, surrogate, incentive, incentive_grads)
-    assert strength[M.INCENTIVE_GRAD_RATIO] == pytest.approx(3.0 / 5.0)
-    assert strength[M.INCENTIVE_SHARE] == pytest.approx(4.5 / (14.0 + 4.5))
 
 
 @pytest.mark.parametrize("sigma", [0.05, 3.0])

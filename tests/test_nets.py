@@ -18,7 +18,7 @@ from madpo.algos import make_algorithm, registered
 from madpo.algos.hatrpo import TRUST_ACCEPTED
 from madpo.config import ConfigError, compose_config
 from madpo.divergence import gaussian_kl
-from madpo.nets import Critic, GaussianActor, StackedActors, mlp
+from madpo.nets import Critic, GaussianActor, NormalisedObs, StackedActors, mlp
 from madpo.run_files import CHECKPOINT_FILE
 from madpo.sink import TOPIC_ITERATION, MemorySink
 from madpo.train import train_run
@@ -101,7 +101,7 @@ def test_stacked_actors_give_the_per_agent_actors_means(layer_norm: bool) -> Non
 
 
 @pytest.mark.parametrize("layer_norm", [False, True])
-def test_a_prepared_batch_gives_the_modules_means_bit_for_bit_and_their_gradients(layer_norm: bool) -> None:
+def test_a_normalised_batch_gives_the_modules_means_bit_for_bit_and_their_gradients(layer_norm: bool) -> None:
     # the update's path (inputs normalised once, the input LayerNorm folded into the first layer's
     # products) against autograd through the modules
     torch.manual_seed(3)
@@ -109,12 +109,15 @@ def test_a_prepared_batch_gives_the_modules_means_bit_for_bit_and_their_gradient
     random_affine(actor, seed=4)
     obs = torch.randn(500, 23) * 3 + 1
     weights = torch.randn(500, 1)
-    prepared = actor.prepared(obs)
-    assert (prepared is obs) != layer_norm and not prepared.requires_grad
-    mean = actor.mean_of_prepared(prepared)
+    prepared = actor.normalised(obs)
+    assert (prepared is obs) != layer_norm
+    if layer_norm:
+        assert isinstance(prepared, NormalisedObs) and not prepared.rows.requires_grad
+    mean = actor(prepared)
     assert torch.equal(mean, actor(obs))
+    assert torch.equal(actor(prepared[10:20]), actor(obs[10:20]))
     gradients = []
-    for forward in (lambda: actor(obs), lambda: actor.mean_of_prepared(prepared)):
+    for forward in (lambda: actor(obs), lambda: actor(prepared)):
         actor.zero_grad(set_to_none=True)
         (forward() * weights).sum().backward()
         gradients.append([p.grad.clone() for p in actor.mean_net.parameters()])
@@ -124,7 +127,7 @@ def test_a_prepared_batch_gives_the_modules_means_bit_for_bit_and_their_gradient
     double.load_state_dict(actor.state_dict())
     obs64, weights64 = obs.double(), weights.double()
     expected = torch.autograd.grad((double(obs64) * weights64).sum(), list(double.mean_net.parameters()))
-    folded = double.mean_of_prepared(double.prepared(obs64))
+    folded = double(double.normalised(obs64))
     found = torch.autograd.grad((folded * weights64).sum(), list(double.mean_net.parameters()))
     for a, b in zip(found, expected, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)

@@ -14,7 +14,7 @@ from test_happo import SPEC
 import madpo.envs
 from madpo import metrics as M
 from madpo.algos import make_algorithm, registered
-from madpo.algos.base import REGISTRY, ExtraTerm
+from madpo.algos.base import REGISTRY, Incentive
 from madpo.algos.sequential import Sequential
 from madpo.buffer import compute_gae
 from madpo.config import compose_config
@@ -103,7 +103,7 @@ def test_nan_in_a_loss_names_iteration_and_agent_and_keeps_the_log(
 ) -> None:
     builds = {"n": 0}
 
-    class NanTerm(ExtraTerm):
+    class NanTerm(Incentive):
         def __call__(self, batch_mean: torch.Tensor | None) -> torch.Tensor:
             return torch.tensor(float("nan"))
 
@@ -112,7 +112,7 @@ def test_nan_in_a_loss_names_iteration_and_agent_and_keeps_the_log(
         # one term per agent per iteration: agent 2 of iteration 2 gets a nan term at its first step
         return NanTerm(self.actors[agent]) if builds["n"] > 6 and agent == 2 else None
 
-    monkeypatch.setattr(Sequential, "extra_term", poisoned)
+    monkeypatch.setattr(Sequential, "incentive_for", poisoned)
     monkeypatch.setattr("madpo.algos.base.Algorithm.agent_order", lambda self: [0, 1, 2])
     sink = MemorySink()
     expected = (
