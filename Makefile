@@ -6,7 +6,7 @@ EXECUTOR ?= local
 WORKERS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help install run test lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup profile-train reproduce-fig4 slurm-up slurm-down clean
+.PHONY: help install run test docs lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup profile-train reproduce-fig4 slurm-up slurm-down clean
 
 help:  ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-16s %s\n", $$1, $$2}'
@@ -25,10 +25,14 @@ run: install  ## Install, then run the main job on its default: the demo sweep (
 	$(VENV)/bin/madpo sweep sweeps/demo.yaml --workers $(WORKERS)
 	$(VENV)/bin/madpo report demo --iqm
 
-test: install  ## Lint, format check, and the whole test suite
+test: install  ## Lint, format check, the documentation site (--strict: a broken link fails), the whole test suite
 	$(VENV)/bin/ruff check madpo harness tests benchmarks
 	$(VENV)/bin/ruff format --check madpo harness tests benchmarks
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir /tmp/madpo-site
 	$(VENV)/bin/python -m pytest -q -n auto --dist loadfile --durations=20
+
+docs: install  ## Build the documentation site from docs/ into site/ (mkdocs serve: live on 127.0.0.1:8000)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 lint: install  ## Fix lint and formatting in place
 	$(VENV)/bin/ruff check --fix madpo harness tests benchmarks
