@@ -221,3 +221,18 @@ def test_a_madpo_config_from_before_the_knobs_upgrades_to_todays() -> None:
 
 def test_global_norm() -> None:
     assert global_norm((torch.tensor([3.0]), None, torch.tensor([[4.0]]))) == 5.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sigma", "word"), [(1.0, "dominant"), (1e3, "negligible")])
+def test_on_halfcheetah_sigma_one_reads_dominant_and_table_twos_sigma_negligible(
+    tmp_path: Path, sigma: float, word: str
+) -> None:
+    from harness.report.sections.incentive import verdict
+
+    sink = MemorySink()
+    overrides = ["algo=madpo", "env=HalfCheetah-6x1", f"algo.sigma={sigma}", "algo.effect_every=1"]
+    train_run(compose_config([*overrides, "budget=smoke", "budget.total_steps=12000"]), tmp_path, sink)
+    records = sink.records[TOPIC_ITERATION][1:]  # from iteration 1 every agent has both terms
+    effect = sorted(r[M.INCENTIVE_EFFECT] for r in records)[len(records) // 2]
+    assert verdict(effect).startswith(word), effect

@@ -78,9 +78,9 @@ def _context(
 
 def test_verdicts_read_the_effect_and_saturation() -> None:
     assert verdict(0.001).startswith("negligible: the term changes the update by less than 1 %")
-    assert verdict(2.0).startswith("dominant: the term changes the update by more than the reward's")
+    assert verdict(2.0).startswith("dominant: the term changes the update by 30 % or more")
     assert verdict(0.1) == "acts"
-    # the thresholds: negligible below 0.01, dominant from 1
+    # the thresholds: negligible below 0.01, dominant from 0.3
     assert verdict(section.NEGLIGIBLE_EFFECT) == "acts" and verdict(section.DOMINANT_EFFECT).startswith(
         "dominant"
     )

@@ -32,8 +32,12 @@ STEM = "incentive_strength"
 TITLE = "Incentive strength"
 
 # The verdict's thresholds, on the arm's median effect: |step with - step without| / |step without|.
+# Adam normalises each parameter's step, so the effect grows with the term's share of the gradient but
+# stays well below it: on HalfCheetah-6x1 (iterations 1-9, seed 101) a gradient ratio of 1.5 (sigma = 1)
+# gave an effect of 0.44, 0.14 (sigma = 2) gave 0.055, 0.03 (sigma = 3) gave 0.013 and 4e-4 (sigma = 10)
+# gave 3e-4. DOMINANT_EFFECT is where the term's gradient is about the reward's (ratio ~1).
 NEGLIGIBLE_EFFECT = 0.01  # below: the term changes the update by less than 1 %, MADPO updates as HAPPO
-DOMINANT_EFFECT = 1.0  # at or above: the term moves the parameters more than the reward's whole step does
+DOMINANT_EFFECT = 0.3  # at or above: the term's pull is about the reward's, and it steers the update
 # Saturated, whatever the effect: at least this median share of the samples lies outside the action box
 # (executed-action kernels clamp them, so they give the term no gradient), or the gradient ratio is zero.
 SATURATED_OUTSIDE_BOX = 0.5
@@ -43,7 +47,7 @@ NEGLIGIBLE_GRAD_RATIO = 1e-6
 DOMINANT_GRAD_RATIO = 1.0
 
 NEGLIGIBLE = f"negligible: the term changes the update by less than {NEGLIGIBLE_EFFECT * 100:g} %"
-DOMINANT = "dominant: the term changes the update by more than the reward's own step"
+DOMINANT = f"dominant: the term changes the update by {DOMINANT_EFFECT * 100:g} % or more (its pull about the reward's)"
 SATURATED = "saturated: its samples lie outside the action box, where the term has no gradient"
 ACTS = "acts"
 FROM_GRAD_RATIO = "from the gradient ratio (the logs predate the effect measurement)"
