@@ -47,7 +47,7 @@ NEGLIGIBLE_GRAD_RATIO = 1e-6
 DOMINANT_GRAD_RATIO = 1.0
 
 NEGLIGIBLE = f"negligible: the term changes the update by less than {NEGLIGIBLE_EFFECT * 100:g} %"
-DOMINANT = f"dominant: the term changes the update by {DOMINANT_EFFECT * 100:g} % or more (its pull about the reward's)"
+DOMINANT = f"dominant: the term changes the update by {DOMINANT_EFFECT * 100:g} % or more, as the reward does"
 SATURATED = "saturated: its samples lie outside the action box, where the term has no gradient"
 ACTS = "acts"
 FROM_GRAD_RATIO = "from the gradient ratio (the logs predate the effect measurement)"
