@@ -149,7 +149,17 @@ class MADPO(HAPPO):
             )
         return MutualDivergence(self, context, agent, inter, intra)
 
-    def _side(self, grams, agent, state, actions, mean, log_std, obs=None) -> Side:  # noqa: ANN001
+    def _side(
+        self,
+        grams: divergence.StateGrams | None,
+        agent: int,
+        state: Tensor,
+        actions: Tensor,
+        mean: Tensor,
+        log_std: Tensor,
+        obs: Tensor | None = None,
+    ) -> Side:
+        """A fixed side of `agent`'s actions; for cs its own kernel term is cached (it does not change)."""
         if self.kind == "cs":
             actions = self.kernel_view(agent, actions)
             grams = divergence.with_fixed_term(grams, actions, self.action_sigma)

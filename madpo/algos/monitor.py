@@ -91,13 +91,13 @@ class IncentiveMonitor:
         monitored = MonitoredIncentive(self, incentive, agent)
         if not self.effect_due:
             return actor_step(monitored)
-        start = _snapshot(actor, optim, generator)
+        start = _Snapshot(actor, optim, generator)
         with_term = actor_step(monitored)
-        reached = _snapshot(actor, optim, generator)
+        reached = _Snapshot(actor, optim, generator)
         step_with = flat_parameters(actor) - start.parameters
         with torch.no_grad():
             mean_with, log_std_with = actor(obs), actor.log_std
-        _restore(start, actor, optim, generator)
+        start.restore(actor, optim, generator)
         actor_step(None)
         self.steps_without[agent] = flat_parameters(actor)
         step_without = self.steps_without[agent] - start.parameters
@@ -105,7 +105,7 @@ class IncentiveMonitor:
             mean_without, log_std_without = actor(obs), actor.log_std
             kl_between = gaussian_kl(mean_without, log_std_without, mean_with, log_std_with).mean()
             kl_own = gaussian_kl(rollout_mean, rollout_log_std, mean_with, log_std_with).mean()
-        _restore(reached, actor, optim, generator)
+        reached.restore(actor, optim, generator)
         size = float(step_without.norm())
         effect = float((step_with - step_without).norm()) / size if size > 0 else math.inf
         effect_kl = float(kl_between) / float(kl_own) if float(kl_own) > 0 else math.inf
@@ -202,20 +202,15 @@ class MonitoredIncentive:
 
 
 class _Snapshot:
+    """An agent's actor, its optimiser and the random generator, to be put back exactly."""
+
     def __init__(self, actor: nn.Module, optim: torch.optim.Optimizer, generator: torch.Generator):
         self.actor = copy.deepcopy(actor.state_dict())
         self.optim = copy.deepcopy(optim.state_dict())
         self.generator = generator.get_state()
         self.parameters = flat_parameters(actor)
 
-
-def _snapshot(actor: nn.Module, optim: torch.optim.Optimizer, generator: torch.Generator) -> _Snapshot:
-    return _Snapshot(actor, optim, generator)
-
-
-def _restore(
-    snapshot: _Snapshot, actor: nn.Module, optim: torch.optim.Optimizer, gen: torch.Generator
-) -> None:
-    actor.load_state_dict(snapshot.actor)
-    optim.load_state_dict(snapshot.optim)
-    gen.set_state(snapshot.generator)
+    def restore(self, actor: nn.Module, optim: torch.optim.Optimizer, generator: torch.Generator) -> None:
+        actor.load_state_dict(self.actor)
+        optim.load_state_dict(self.optim)
+        generator.set_state(self.generator)
