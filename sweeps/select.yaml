@@ -5,13 +5,15 @@
 # The band searched: where the incentive monitor says the term acts without dominating. Measured on
 # HalfCheetah-6x1 over iterations 1-9 (seed 101, algo.effect_every=1), the median effect of the term on
 # the update (|step with - step without| / |step without|) was 0.44 at sigma = 1 (gradient ratio 1.5:
-# it steers), 0.055 at 2, 0.013 at 3, 3e-4 at 10, 1e-5 at 30 and 3e-8 at Table 2's 1e3. So:
+# it steers), 0.055 at 2, 0.013 at 3, 3e-4 at 10, 1e-5 at 30 and 3e-8 at Table 2's 1e3
+# (docs/checks/incentive_effect_by_sigma.md). So:
 # - "sigma": the paper's single width with its weights lambda / sigma, at 1.5, 2 and 3;
 # - "target": the term's gradient held at rho = 0.03, 0.1 or 0.3 times the surrogate's
 #   (algo.incentive_target), with kernel widths chosen for the kernels, not for the weight: state
 #   kernels of width 3 (on the row-standardised states typical squared distances are tens, so
 #   exp(-d^2 / 18) spreads over (0, 1) instead of being ~1 everywhere as at sigma >= 30), action
-#   kernels of width 1 (the action box's half-width). rho = 0.1 gave an effect of 0.05, rho = 0.3 0.13.
+#   kernels of width 1 (the action box's half-width). In the probe (state kernels of width 4 there)
+#   rho = 0.1 gave an effect of 0.05, rho = 0.3 0.13.
 # Beside them HAPPO as the HARL preset configures it (entropy bonus 0.01 on HalfCheetah-6x1 and
 # Walker2d-6x1, 0 on Ant-4x2) and HAPPO without its entropy bonus (MADPO with no incentive: exactly that),
 # so the choice can be read against both.
