@@ -65,4 +65,5 @@ nav:
       - "Check: rounding-level speed-ups": checks/rounding_level_speedups.md
       - "Check: folded input LayerNorm": checks/folded_input_layer_norm.md
       - "Check: the kernel series": checks/kernel_series.md
+      - "Check: the incentive's effect by kernel width": checks/incentive_effect_by_sigma.md
   - Benchmarks: benchmarks.md
