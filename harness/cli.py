@@ -62,4 +62,10 @@ app.add_typer(export_app, name="export")
 
 
 def main() -> None:
-    app()
+    from madpo.plugins import PluginError  # the standard library only
+
+    try:
+        app()
+    except PluginError as exc:  # from whichever command first looked a scenario or algorithm up
+        typer.echo(f"madpo: error: {exc}", err=True)
+        raise SystemExit(2) from None

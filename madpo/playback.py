@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from madpo import checkpoint
+from madpo import checkpoint, plugins
 from madpo.algos.base import make_actor
 from madpo.config import upgrade_config
+from madpo.envs.catalog import ScenarioError
 from madpo.evaluate import Evaluation, Evaluator, load_policies, saved_policies
 from madpo.run_files import CHECKPOINT_FILE, CONFIG_FILE
 from madpo.train import env_spec
@@ -100,7 +101,13 @@ def evaluate_run(
     states, played, source = _actor_states(run_dir, iteration)
     if episodes is not None and episodes < 1:
         raise PlaybackError(f"--episodes {episodes}: must be at least 1")
-    evaluator = Evaluator(cfg, episodes=episodes)
+    try:
+        evaluator = Evaluator(cfg, episodes=episodes)
+    except ScenarioError:
+        raise PlaybackError(
+            f"{run_dir}: its scenario {cfg.env.name!r} is not known here (one a plugin adds needs "
+            f"{plugins.ENV_VAR} set as it was for training)"
+        ) from None
     try:
         spec = env_spec(evaluator.venv, cfg.train.action_map)
         actors = [make_actor(cfg, spec) for _ in range(spec.n_agents)]

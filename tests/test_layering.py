@@ -16,7 +16,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 # The madpo modules harness/ may import: configs, scenario names and dims, metric names, the metric sink, the
-# one training entry (train_run and what it raises), policy playback for `madpo eval`, and file names.
+# one training entry (train_run and what it raises), policy playback for `madpo eval`, file names, and the
+# plugins' error.
 HARNESS_MAY_USE = (
     "madpo",  # the package itself, for __version__
     "madpo.checks",
@@ -26,6 +27,7 @@ HARNESS_MAY_USE = (
     "madpo.envs.info",
     "madpo.metrics",
     "madpo.playback",
+    "madpo.plugins",
     "madpo.run_files",
     "madpo.sink",
     "madpo.train",
