@@ -136,8 +136,16 @@ def test_every_numeric_key_of_every_composition_has_a_declared_range() -> None:
                 cfg = compose_config([f"algo={algo}", f"env={env}", f"preset={preset}"])
                 seen |= _numeric_leaves(OmegaConf.to_container(cfg))
     declared = set(BOUNDS).union(*(cls.numeric_keys() for cls in SETTINGS.values()))
+    # numeric settings that may be null (e.g. MADPO's state_sigma: null means sigma) are null in every
+    # shipped config, so they are declared without being seen as numbers
+    nullable = {
+        f"algo.{f.name}"
+        for cls in SETTINGS.values()
+        for f in dataclasses.fields(cls)
+        if f.metadata.get("optional")
+    }
     assert seen - declared == set()
-    assert declared - seen == set()
+    assert declared - seen == nullable
 
 
 def test_each_algorithm_owns_exactly_the_keys_of_its_config_group() -> None:
