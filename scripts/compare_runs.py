@@ -44,7 +44,7 @@ def first_difference(
     names start with one of `ignore` are left out (telemetry that one of the codes logs differently)."""
     for iteration in sorted(set(a) & set(b)):
         keys = (set(a[iteration]) | set(b[iteration])) - TIMING
-        for key in sorted(k for k in keys if not k.startswith(ignore) or not ignore):
+        for key in sorted(k for k in keys if not (ignore and k.startswith(ignore))):
             if a[iteration].get(key) != b[iteration].get(key):
                 return iteration, key
     return None
@@ -104,7 +104,9 @@ def main() -> int:
     difference = first_difference(a, b, tuple(args.ignore))
     if difference is None:
         left_out = f" and metrics starting {', '.join(args.ignore)}" if args.ignore else ""
-        print(f"bit-identical: every logged value but the timings{left_out} is equal at every common iteration")
+        print(
+            f"bit-identical: every logged value but the timings{left_out} is equal at every common iteration"
+        )
     else:
         print(f"first difference: iteration {difference[0]}, {difference[1]}")
         for iteration in [i for i in common if i >= difference[0]][:2]:

@@ -55,3 +55,17 @@ def test_a_missing_run_log_is_a_one_line_error(tmp_path: Path) -> None:
     out = compare(a, tmp_path / "nowhere")
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr.startswith("compare_runs: ") and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_ignored_prefixes_are_left_out_of_the_first_difference() -> None:
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import compare_runs
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    a = {0: {"loss/policy": 0.5, "incentive/coef": 1.0}, 1: {"loss/policy": 0.4, "incentive/effect": 0.1}}
+    b = {0: {"loss/policy": 0.5}, 1: {"loss/policy": 0.4, "incentive/effect": 0.2}}
+    assert compare_runs.first_difference(a, b) == (0, "incentive/coef")
+    assert compare_runs.first_difference(a, b, ("incentive/",)) is None
+    b[1]["loss/policy"] = 0.3
+    assert compare_runs.first_difference(a, b, ("incentive/",)) == (1, "loss/policy")
