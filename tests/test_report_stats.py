@@ -57,6 +57,33 @@ def test_probability_of_improvement_equals_rliable(scores: np.ndarray) -> None:
     np.testing.assert_allclose([est.low[0], est.high[0]], interval["x,y"].ravel(), atol=1e-12)
 
 
+def test_equal_run_counts_draw_both_arms_at_once_and_still_equal_rliable(scores: np.ndarray) -> None:
+    other = np.random.default_rng(8).normal(0.5, 0.3, size=scores.shape)
+    point, interval = _rliable({"x,y": [scores, other]}, rm.probability_of_improvement, reps=500)
+    est = stats.paired_interval_estimate(scores, other, stats.probability_of_improvement, 500, SEED)
+    np.testing.assert_allclose(est.point, point["x,y"], atol=1e-12)
+    np.testing.assert_allclose([est.low[0], est.high[0]], interval["x,y"].ravel(), atol=1e-12)
+
+    def iqm_difference(x: np.ndarray, y: np.ndarray) -> float:
+        return rm.aggregate_iqm(x) - rm.aggregate_iqm(y)
+
+    point, interval = _rliable({"x,y": [scores, other]}, iqm_difference, reps=500)
+    est = stats.paired_interval_estimate(scores, other, stats.difference(stats.iqm), 500, SEED)
+    assert est.point == pytest.approx(point["x,y"], abs=1e-12)
+    np.testing.assert_allclose([est.low, est.high], interval["x,y"].ravel(), atol=1e-12)
+
+
+def test_standard_error_is_the_spread_of_the_replications(scores: np.ndarray) -> None:
+    est = stats.interval_estimate(scores, stats.mean, 300, SEED)
+    rs = np.random.RandomState(SEED)  # the report's stream, replayed
+    columns = np.arange(scores.shape[1])
+    means = [np.mean(scores[rs.choice(scores.shape[0], scores.shape), columns]) for _ in range(300)]
+    assert est.se == pytest.approx(np.std(means, ddof=1), rel=1e-12)
+    assert np.isnan(stats.interval_estimate(scores, stats.mean, 1, SEED).se)
+    # a z test at 5 % (two-sided) with 80 % power detects 2.80 standard errors
+    assert float(stats.minimum_detectable_effect(est.se)) == pytest.approx(2.8016 * est.se, rel=1e-4)
+
+
 def test_performance_profile_equals_rliable(scores: np.ndarray) -> None:
     taus = np.linspace(0.0, 1.2, 13)
     np.random.seed(SEED)

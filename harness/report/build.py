@@ -38,6 +38,7 @@ from harness.report.sections.coverage import coverage
 from harness.report.sections.curves import iqm_curves, per_task_curves
 from harness.report.sections.final_scores import final_scores
 from harness.report.sections.incentive import incentive
+from harness.report.sections.paired import paired
 from harness.report.sections.studies import studies
 from harness.report.sections.wall_time import wall_time
 from harness.sweep import MAX_NAME_LENGTH, NAME_RE
@@ -102,6 +103,7 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
         if options.iqm:
             iqm_curves(ctx)
         final_scores(ctx)
+        paired(ctx)
         studies(ctx)
         incentive(ctx)
         wall_time(ctx)
@@ -165,6 +167,7 @@ def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: Repor
         "",
     ]
     for title, items in (
+        ("In brief", ctx.summary),
         ("Warnings", result.warnings),
         ("Missing or unfinished cells", result.missing),
         ("Recovered logs (damaged or unfinished; their complete part is used)", result.problems),

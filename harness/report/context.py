@@ -119,6 +119,7 @@ class ReportContext:
             left_out=list(data.left_out),
         )
         self.sections: list[str] = []  # index.md's entries, one per figure or table, in the order written
+        self.summary: list[str] = []  # index.md's lines in plain words, above its figures and tables
         self.coverage: list[pd.DataFrame] = []  # runs reaching each step of each curve panel's lines
         self.curves = self._curves()
         self.normalizer = self._normalizer()
@@ -134,6 +135,10 @@ class ReportContext:
         # the runs without overrides are each algorithm's plain arm (the studies' HAPPO reference).
         self.main = list(self.curves.values())
         self.plain = [c for c in self.main if not c.run.variant_overrides]
+        # What the final-score section compared, for the sections after it: the tasks of the final
+        # aggregates, and the (--main arm, baseline arm) pairs of the probability of improvement.
+        self.aggregate_tasks: list[str] = []
+        self.compared: list[tuple[str, str]] = []
 
     # ------------------------------------------------------------ set-up
 

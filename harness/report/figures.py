@@ -318,6 +318,71 @@ def sensitivity_figure(
     return fig
 
 
+@dataclass
+class PairedPanel:
+    """One subplot of paired differences (one pair of arms): per task, the per-seed differences as points
+    beside their mean with its CI (None: too few pairs for one), then the across-task estimate."""
+
+    title: str
+    tasks: list[str]
+    differences: list[np.ndarray]
+    means: list[Estimate | None]
+    overall: Estimate | None = None
+    overall_label: str = "across tasks"
+    color: str = ALGORITHM_COLORS["madpo"]
+
+
+def paired_figure(panels: list[PairedPanel], ylabel: str, suptitle: str, max_cols: int = 2) -> Figure:
+    """Per panel and task, the per-seed differences (points) and their mean with 95 % CI (black diamond),
+    the across-task estimate last, and zero as a dashed line."""
+    rows, cols = _grid(len(panels), max_cols)
+    slots = max(len(p.tasks) + 1 for p in panels)
+    panel_width = max(4.5, 0.8 * slots + 1.4)
+    fig, axes = plt.subplots(rows, cols, figsize=(panel_width * cols, 3.9 * rows + 0.7), squeeze=False)
+    for ax, panel in zip(axes.flat, panels, strict=False):
+        ax.axhline(0.0, color="0.3", ls="--", lw=1.0)
+        for i, (diffs, est) in enumerate(zip(panel.differences, panel.means, strict=True)):
+            diffs = np.asarray(diffs, dtype=float)
+            if diffs.size:
+                offsets = np.linspace(-0.22, 0.08, diffs.size) if diffs.size > 1 else np.array([-0.07])
+                ax.plot(i + offsets, diffs, ls="none", marker="o", ms=4, alpha=0.7, color=panel.color)
+            if est is not None:
+                _mean_with_ci(ax, i + 0.22, est)
+        if panel.overall is not None:
+            _mean_with_ci(ax, len(panel.tasks), panel.overall)
+        ax.set_xticks(range(len(panel.tasks) + 1))
+        ax.set_xticklabels([*panel.tasks, panel.overall_label], rotation=30, ha="right", fontsize=8)
+        ax.set_xlim(-0.6, len(panel.tasks) + 0.6)
+        ax.set_title(panel.title, fontsize=10)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    handles = [
+        plt.Line2D([], [], ls="none", marker="o", ms=4, color="0.45"),
+        plt.Line2D([], [], ls="none", marker="D", ms=5, color="k"),
+    ]
+    fig.legend(
+        handles,
+        ["per-seed difference", "mean, 95% CI"],
+        loc="upper center",
+        ncol=2,
+        fontsize=9,
+        frameon=False,
+        bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()),
+    )
+    fig.suptitle(suptitle, fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.65 / fig.get_figheight()))
+    return fig
+
+
+def _mean_with_ci(ax: plt.Axes, x: float, est: Estimate) -> None:
+    point, low, high = (float(np.asarray(v).reshape(-1)[0]) for v in (est.point, est.low, est.high))
+    ax.errorbar(
+        [x], [point], yerr=[[point - low], [high - point]], fmt="D", ms=5, color="k", capsize=3, lw=1.2
+    )
+
+
 def describe(fig: Figure) -> dict[str, list]:
     """What a figure shows: visible panel titles, legend entries, and per panel the number of drawn
     lines and bars holding finite data and of failed runs marked (for the report's summary and tests)."""

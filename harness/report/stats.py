@@ -14,6 +14,9 @@ the same calls, in the same order and shapes, as `rliable.library.StratifiedBoot
 calls with the same seed. Each estimate seeds its own generator, so adding an algorithm to a report
 does not change another algorithm's intervals.
 
+Each estimate also carries its bootstrap standard error, the standard deviation of its replications
+(what a minimum detectable effect is computed from: `minimum_detectable_effect`).
+
 Ragged data (fewer runs in some task, or runs that do not reach a step point) is given as NaN. A
 column of (task, step) with k < n available runs is resampled k times from those k runs, so no run
 is dropped and none is counted twice; rliable itself needs equal run counts.
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -55,12 +59,14 @@ class StatsError(ValueError):
 
 @dataclass(frozen=True)
 class Estimate:
-    """A point estimate and its percentile confidence interval, arrays of the statistic's shape."""
+    """A point estimate and its percentile confidence interval, arrays of the statistic's shape, and the
+    bootstrap standard error (the standard deviation of the replications; None where not bootstrapped)."""
 
     point: np.ndarray
     low: np.ndarray
     high: np.ndarray
     reps: int
+    se: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------- statistics (NaN = missing run)
@@ -146,6 +152,23 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.mean(per_task, axis=1, keepdims=True)
 
 
+def difference(statistic: Statistic) -> PairStatistic:
+    """statistic(x) - statistic(y) on two independently resampled score arrays: with
+    `paired_interval_estimate`, rliable's interval for the difference between two algorithms."""
+
+    def diff(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return statistic(x) - statistic(y)
+
+    return diff
+
+
+def minimum_detectable_effect(se: np.ndarray | float, alpha: float = 0.05, power: float = 0.8) -> np.ndarray:
+    """The smallest true difference a two-sided level-`alpha` z test on an estimate with standard error `se`
+    detects with probability `power`: (z_{1 - alpha/2} + z_power) * se (2.80 * se at 5 % and 80 %)."""
+    normal = NormalDist()
+    return (normal.inv_cdf(1.0 - alpha / 2) + normal.inv_cdf(power)) * np.asarray(se, dtype=float)
+
+
 # ---------------------------------------------------------------- resampling
 
 
@@ -196,6 +219,13 @@ def _percentile_interval(results: np.ndarray, size: float) -> tuple[np.ndarray, 
     return low, high
 
 
+def _standard_error(results: np.ndarray) -> np.ndarray:
+    """The replications' standard deviation (n - 1 denominator); NaN from a single replication."""
+    if results.shape[0] < 2:
+        return np.full(results.shape[1:], np.nan)
+    return np.std(results, axis=0, ddof=1)
+
+
 def _block_reps(values_per_rep: int, reps: int) -> int:
     return max(1, min(reps, _BLOCK_VALUES // max(values_per_rep, 1)))
 
@@ -223,14 +253,14 @@ def interval_estimate(
         stop = min(reps, start + step)
         results[start:stop] = statistic(resampler.draw(rng, stop - start))
     low, high = _percentile_interval(results, size)
-    return Estimate(point, low, high, reps)
+    return Estimate(point, low, high, reps, _standard_error(results))
 
 
 def paired_interval_estimate(
     x: np.ndarray, y: np.ndarray, statistic: PairStatistic, reps: int, seed: int, size: float = CI_SIZE
 ) -> Estimate:
-    """Like `interval_estimate` for a statistic of two independently resampled score arrays
-    (rliable's StratifiedIndependentBootstrap, used for probability of improvement)."""
+    """Like `interval_estimate` for a statistic of two independently resampled score arrays (rliable's
+    StratifiedIndependentBootstrap: probability of improvement, or a `difference` of aggregates)."""
     _check_reps(reps)
     x = _check_scores(x, "probability of improvement")
     y = _check_scores(y, "probability of improvement")
@@ -241,10 +271,18 @@ def paired_interval_estimate(
     point = statistic(rx.scores[None], ry.scores[None])[0]
     results = np.empty((reps, *point.shape))
     # rliable draws x's indices then y's for each replication, so draws interleave one rep at a time.
+    # Complete arrays of one shape draw both in one call of shape [B, 2, runs, ...]: the same stream, in
+    # the same order, without a Python loop per replication.
+    together = rx.complete and ry.complete and x.shape == y.shape
     step = _block_reps(x.size + y.size, reps)
     for start in range(0, reps, step):
         stop = min(reps, start + step)
-        pairs = [(rx.draw(rng, 1)[0], ry.draw(rng, 1)[0]) for _ in range(stop - start)]
-        results[start:stop] = statistic(np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]))
+        if together:
+            index = rng.choice(rx.n_runs, (stop - start, 2, *x.shape), replace=True)
+            bx, by = rx.scores[(index[:, 0], *rx.strata)], ry.scores[(index[:, 1], *ry.strata)]
+        else:
+            pairs = [(rx.draw(rng, 1)[0], ry.draw(rng, 1)[0]) for _ in range(stop - start)]
+            bx, by = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+        results[start:stop] = statistic(bx, by)
     low, high = _percentile_interval(results, size)
-    return Estimate(point, low, high, reps)
+    return Estimate(point, low, high, reps, _standard_error(results))

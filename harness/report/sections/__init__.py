@@ -2,6 +2,7 @@
 
 curves.py        per-task return curves (Fig. 2/7) and, with --iqm, IQM curves across tasks (Fig. 4)
 final_scores.py  final returns per task, final-score aggregates, probability of improvement, profiles
+paired.py        per-seed paired differences of the --main and baseline arms, minimum detectable effects
 studies.py       one MADPO setting varied (incentive, lambda, sigma, update order: Fig. 5/6/9)
 incentive.py     how much MADPO's intrinsic term changes the update, with a verdict per arm
 wall_time.py     throughput and the time for the paper's budget (Table 5)

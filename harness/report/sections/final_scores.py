@@ -51,6 +51,7 @@ def final_scores(ctx: ReportContext) -> None:
         return
     index = [tasks_all.index(t) for t in tasks]
     finals = {k: v[:, index] for k, v in finals.items()}
+    ctx.aggregate_tasks = list(tasks)
     scope = f"{len(tasks)} tasks ({', '.join(tasks)})" + (
         f"; left out for lack of finished runs of some plain arm: {', '.join(dropped)}" if dropped else ""
     )
@@ -112,6 +113,7 @@ def _aggregates(ctx: ReportContext, finals: dict[str, np.ndarray], how: str) -> 
 
 def _improvement(ctx: ReportContext, finals: dict[str, np.ndarray], how: str) -> None:
     pairs = _improvement_pairs(ctx, list(finals))
+    ctx.compared = pairs
     if not pairs:
         return
     estimates = {
