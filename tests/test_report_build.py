@@ -99,6 +99,14 @@ def test_tables_index_and_export(main_report) -> None:
     )
     finals = pd.read_csv(out / "table_final_returns.csv")
     assert finals.loc[finals["task"] == "Ant-2x4", "HAPPO_n"].item() == 2  # the third run stopped early
+    # every run's own final score: the per-task means are theirs, the run that stopped early has none
+    runs = pd.read_csv(out / "table_run_scores.csv")
+    happo_ant = runs[(runs["arm"] == "HAPPO") & (runs["task"] == "Ant-2x4")]
+    assert len(happo_ant) == 3 and happo_ant["finished"].sum() == 2
+    assert happo_ant["final score"].mean() == pytest.approx(
+        finals.loc[finals["task"] == "Ant-2x4", "HAPPO"].item(), abs=0.06
+    )
+    assert runs.loc[runs["finished"], "normalised"].notna().all()
     assert finals["MADPO_n"].tolist() == [2, 2, 2, 2] and finals["MADPO"].dtype == float
     improvement = pd.read_csv(out / "table_improvement.csv")
     assert improvement["A"].tolist() == ["MADPO", "MADPO"] and improvement["X"].tolist() == ["HAPPO", "MAPPO"]

@@ -46,6 +46,7 @@ def final_scores(ctx: ReportContext) -> None:
             f"scores: {'; '.join(early_all)}"
         )
     _per_task_table(ctx, lines, tasks_all)
+    _per_run_table(ctx, lines, tasks_all)
     if not tasks:
         ctx.warn("no scenario has a finished run of every algorithm: no final aggregates")
         return
@@ -84,6 +85,39 @@ def _per_task_table(ctx: ReportContext, lines: dict[str, dict[str, list[Curve]]]
             "Final return per task",
             f"Mean final score (raw; {FINAL[ctx.metric]}) over each arm's finished runs, "
             f"95% bootstrap CI over runs ({ctx.reps.aggregate} reps), n = runs.",
+            pd.DataFrame(rows),
+        )
+    )
+
+
+def _per_run_table(ctx: ReportContext, lines: dict[str, dict[str, list[Curve]]], tasks: list[str]) -> None:
+    """Every run's final score, raw and normalised, so a result can be checked run by run (and pairs of
+    arms matched by seed outside the report)."""
+    rows = []
+    for label in sorted(lines, key=figures.label_order):
+        for task in tasks:
+            for curve in lines[label].get(task, []):
+                final = ctx.final(curve)
+                normalised = (
+                    float(ctx.normalizer(task, np.array([final]))[0]) if np.isfinite(final) else np.nan
+                )
+                rows.append(
+                    {
+                        "arm": label,
+                        "task": task,
+                        "seed": curve.run.seed,
+                        "cell": curve.run.cell,
+                        "finished": bool(np.isfinite(final)),
+                        "final score": round(final, 3) if np.isfinite(final) else np.nan,
+                        "normalised": round(normalised, 5) if np.isfinite(normalised) else np.nan,
+                    }
+                )
+    ctx.save_table(
+        tables.Table(
+            "table_run_scores",
+            "Final score of every run",
+            f"Each run's final score ({FINAL[ctx.metric]}), raw and as {ctx.normalizer.label}; a run that "
+            "stopped early has none.",
             pd.DataFrame(rows),
         )
     )
