@@ -50,8 +50,9 @@ class Samples(NamedTuple):
     log_std: Tensor  # [n_agents, act_dim]
 
 
-class Iteration(NamedTuple):
-    """What every agent's term shares within one iteration."""
+class DivergenceInputs(NamedTuple):
+    """One iteration's inputs to the divergence, built once and shared by every agent's term: the batch
+    subset, its rows and the state kernels over it."""
 
     current: Samples  # this iteration's subset
     subset: Tensor  # its batch rows
@@ -104,7 +105,7 @@ class MADPO(HAPPO):
         """The actions the action kernels compare: clamped to the agent's box unless kernel_actions=raw."""
         return torch.clamp(actions, self.low[agent], self.high[agent]) if self.executed else actions
 
-    def begin_iteration(self, batch: Batch) -> Iteration | None:
+    def begin_iteration(self, batch: Batch) -> DivergenceInputs | None:
         if self.kind == "none":
             return None
         idx = divergence.subsample_indices(
@@ -124,10 +125,10 @@ class MADPO(HAPPO):
             if prev is not None:  # the current side's own weights are the inter term's (same states)
                 grams = divergence.state_grams(s, prev.state, self.state_sigma)
                 grams_intra = grams._replace(weight_pp=grams_inter.weight_pp)
-        return Iteration(current, idx, batch.old_means, grams_inter, grams_intra)
+        return DivergenceInputs(current, idx, batch.old_means, grams_inter, grams_intra)
 
     def incentive_for(
-        self, context: Iteration | None, batch: Batch, agent: int, preceding: int | None
+        self, context: DivergenceInputs | None, batch: Batch, agent: int, preceding: int | None
     ) -> MutualDivergence | None:
         if context is None:
             return None
@@ -165,7 +166,7 @@ class MADPO(HAPPO):
             grams = divergence.with_fixed_term(grams, actions, self.action_sigma)
         return Side(state, actions, grams, mean, log_std, obs)
 
-    def end_iteration(self, context: Iteration | None) -> dict[str, float]:
+    def end_iteration(self, context: DivergenceInputs | None) -> dict[str, float]:
         self.previous = None if context is None else context.current  # line 14: keep T_k, drop T_{k-1}
         return {}
 
@@ -179,7 +180,9 @@ class MADPO(HAPPO):
 class MutualDivergence(Incentive):
     """One agent's incentive for one iteration: (lam / sigma) D_inter + ((1 - lam) / sigma) D_intra."""
 
-    def __init__(self, algo: MADPO, context: Iteration, agent: int, inter: Side | None, intra: Side | None):
+    def __init__(
+        self, algo: MADPO, context: DivergenceInputs, agent: int, inter: Side | None, intra: Side | None
+    ):
         super().__init__(algo.actors[agent])
         self.algo, self.context, self.agent, self.inter, self.intra = algo, context, agent, inter, intra
         if algo.kind == "cs" and not algo.executed:

@@ -33,8 +33,8 @@ from madpo.algos.happo import HAPPO
 from madpo.data import Batch
 
 
-class Iteration(NamedTuple):
-    """What every agent's term shares within one iteration."""
+class SubsetRows(NamedTuple):
+    """The batch rows one iteration's released terms use, drawn once and shared by every agent's term."""
 
     idx: Tensor  # the agent's own samples: a subset of the batch
     preceding_idx: Tensor  # the index-(i-1) agent's samples: an independent subset
@@ -50,13 +50,13 @@ class ReleasedMADPO(HAPPO):
         self.lam, self.sigma, self.div_coef = float(algo.lam), float(algo.sigma), float(algo.div_coef)
         self.step_earlier = [make_actor(self.cfg, self.spec) for _ in self.actors]  # HARL-fork's `old_actor`
 
-    def begin_iteration(self, batch: Batch) -> Iteration:
+    def begin_iteration(self, batch: Batch) -> SubsetRows:
         n, size = batch.state.shape[0], self.cfg.algo.divergence_samples
         idx = divergence.subsample_indices(n, size, self.generator)
-        return Iteration(idx, divergence.subsample_indices(n, size, self.generator))
+        return SubsetRows(idx, divergence.subsample_indices(n, size, self.generator))
 
     def incentive_for(
-        self, context: Iteration, batch: Batch, agent: int, preceding: int | None
+        self, context: SubsetRows, batch: Batch, agent: int, preceding: int | None
     ) -> ReleasedDivergence:
         return ReleasedDivergence(self, context, batch, agent)  # compares with index i-1, not `preceding`
 
@@ -84,7 +84,7 @@ class ReleasedMADPO(HAPPO):
 class ReleasedDivergence(Incentive):
     """One agent's released term for one iteration: div_coef ((1 - lam) D_intra + lam D_inter), in bits."""
 
-    def __init__(self, algo: ReleasedMADPO, context: Iteration, batch: Batch, agent: int):
+    def __init__(self, algo: ReleasedMADPO, context: SubsetRows, batch: Batch, agent: int):
         super().__init__(algo.actors[agent])
         self.algo, self.context, self.agent = algo, context, agent
         self.earlier = algo.step_earlier[agent]

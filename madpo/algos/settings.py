@@ -86,19 +86,41 @@ class AlgoSettings:
         return {f"algo.{f.name}" for f in fields(cls) if "bound" in f.metadata}
 
 
-@settings
+# Settings several algorithms share, each declared once. A shared base is not an algorithm (no @settings):
+# an algorithm's class is the bases of the keys it has, plus its own.
 @dataclass(frozen=True)
-class HAPPOSettings(AlgoSettings):
-    name = "happo"
+class UpdateOrder(AlgoSettings):
+    """The order a sequential algorithm updates its agents in."""
+
     order: str = one_of(*ORDERS)
+
+
+@dataclass(frozen=True)
+class EntropyBonus(AlgoSettings):
+    """The weight of the policy entropy bonus in the actors' objective."""
+
     entropy_coef: float = bounded(NONNEGATIVE)
 
 
+@dataclass(frozen=True)
+class DivergenceEstimate(AlgoSettings):
+    """The two MADPOs' kernel estimate of the divergence: its inter/intra weight, width and sample."""
+
+    lam: float = bounded(UNIT)  # weight of the inter-agent term; 1 - lam weights the intra-agent term
+    sigma: float = bounded(POSITIVE)
+    divergence_samples: int = bounded(Bound(integer=True, low=2))  # a kernel estimate needs two samples
+
+
 @settings
 @dataclass(frozen=True)
-class HATRPOSettings(AlgoSettings):
+class HAPPOSettings(UpdateOrder, EntropyBonus):
+    name = "happo"
+
+
+@settings
+@dataclass(frozen=True)
+class HATRPOSettings(UpdateOrder):
     name = "hatrpo"
-    order: str = one_of(*ORDERS)
     kl_threshold: float = bounded(POSITIVE)  # delta: the mean KL an agent's step may reach
     cg_iters: int = bounded(COUNT)
     cg_damping: float = bounded(POSITIVE)
@@ -109,17 +131,15 @@ class HATRPOSettings(AlgoSettings):
 
 @settings
 @dataclass(frozen=True)
-class MAPPOSettings(AlgoSettings):
+class MAPPOSettings(EntropyBonus):
     name = "mappo"
-    entropy_coef: float = bounded(NONNEGATIVE)
 
 
 @settings
 @dataclass(frozen=True)
-class A2POSettings(AlgoSettings):
+class A2POSettings(UpdateOrder, EntropyBonus):
     name = "a2po"
-    order: str = one_of(*ORDERS, "semi_greedy")  # semi_greedy: the paper's advantage-ranked order
-    entropy_coef: float = bounded(NONNEGATIVE)
+    order: str = one_of(*ORDERS, "semi_greedy")  # also semi_greedy: the paper's advantage-ranked order
     trace_clip: float = bounded(POSITIVE)
     preceding_clip_ratio: float = bounded(OPEN_UNIT)
     adaptive_clip_weight: float = bounded(UNIT)
@@ -127,14 +147,11 @@ class A2POSettings(AlgoSettings):
 
 @settings
 @dataclass(frozen=True)
-class MADPOSettings(HAPPOSettings):
+class MADPOSettings(HAPPOSettings, DivergenceEstimate):
     """HAPPO's settings plus the incentive's; docs/baselines.md says which go beyond the paper."""
 
     name = "madpo"
     incentive: str = one_of(*INCENTIVES)
-    lam: float = bounded(UNIT)
-    sigma: float = bounded(POSITIVE)
-    divergence_samples: int = bounded(Bound(integer=True, low=2))  # a kernel estimate needs two samples
     kernel_actions: str = one_of(*KERNEL_ACTIONS)
     runaway_factor: float = bounded(POSITIVE)
     state_sigma: float | None = optional(POSITIVE)  # the state kernels' width (null: sigma)
@@ -147,9 +164,6 @@ class MADPOSettings(HAPPOSettings):
 
 @settings
 @dataclass(frozen=True)
-class ReleasedMADPOSettings(HAPPOSettings):
+class ReleasedMADPOSettings(HAPPOSettings, DivergenceEstimate):
     name = "madpo_released"
-    lam: float = bounded(UNIT)
-    sigma: float = bounded(POSITIVE)
     div_coef: float = bounded(POSITIVE)
-    divergence_samples: int = bounded(Bound(integer=True, low=2))
