@@ -133,12 +133,14 @@ def run_cell(
     cell_dir: Path,
     train_fn: TrainFn | None = None,
     sink_factory: SinkFactory | None = None,
+    tensorboard: bool = False,
 ) -> str:
     """Run the cell in `cell_dir` to completion and return its final status.
 
     Returns "done" or "failed", or LOCKED without touching anything when another process holds the cell.
     `train_fn` and `sink_factory` default to madpo.train.train_run and harness.runlog.McapSink; tests
-    inject fakes to exercise the mechanics quickly.
+    inject fakes to exercise the mechanics quickly. `tensorboard`: also write TensorBoard events into
+    <cell_dir>/tensorboard/ as the run goes (`madpo sweep --tensorboard`).
     """
     cell_dir = Path(cell_dir)
     lock = runstate.CellLock(cell_dir)
@@ -174,7 +176,9 @@ def run_cell(
         cell_metadata["overrides"] = json.dumps(state.get("overrides", {}), sort_keys=True)
         log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
         steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
-        sink = _CellSink(with_tensorboard(log_sink, cell_dir, steps_per_iteration), cell_metadata)
+        sink = _CellSink(
+            with_tensorboard(log_sink, cell_dir, steps_per_iteration, live=tensorboard), cell_metadata
+        )
         progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
         try:
             train_start = time.perf_counter()

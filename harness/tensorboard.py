@@ -4,28 +4,23 @@ run.mcap stays the record of truth (crash-safe, resumable, what the report reads
 files in <run dir>/tensorboard/ are a view of it for the tool researchers already have open. Every numeric
 field of a record becomes the scalar "<topic>/<field>" at the record's env steps.
 
-Live logging is switched on for a process and the workers it starts by MADPO_TENSORBOARD=1 (`madpo train
---tensorboard`, `madpo sweep --tensorboard`); `madpo export tensorboard PATH` converts logs already written.
+Live logging is asked for by `madpo train --tensorboard` and `madpo sweep --tensorboard`, an argument passed
+down to where each run's sink is made (`with_tensorboard`: the train command; harness.runner.run_cell, through
+the executors, for a sweep's cells); `madpo export tensorboard PATH` converts logs already written.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from pathlib import Path
 from typing import Any
 
 from madpo.sink import MetricSink
 
-ENV_SWITCH = "MADPO_TENSORBOARD"
 EVENTS_DIR = "tensorboard"
 STEP_FIELD = "env_steps"
 _NOT_SCALARS = {"iteration", STEP_FIELD}
-
-
-def enabled() -> bool:
-    return os.environ.get(ENV_SWITCH) == "1"
 
 
 def scalars(topic: str, record: dict[str, Any]) -> dict[str, float]:
@@ -113,9 +108,11 @@ class TeeSink:
             sink.close()
 
 
-def with_tensorboard(sink: MetricSink, run_dir: Path, steps_per_iteration: int | None = None) -> MetricSink:
-    """`sink`, teed into <run_dir>/tensorboard/ when live TensorBoard logging is switched on."""
-    if not enabled():
+def with_tensorboard(
+    sink: MetricSink, run_dir: Path, steps_per_iteration: int | None = None, *, live: bool
+) -> MetricSink:
+    """`sink`, teed into <run_dir>/tensorboard/ when `live` (TensorBoard events as the run goes)."""
+    if not live:
         return sink
     return TeeSink(sink, TensorBoardSink(Path(run_dir) / EVENTS_DIR, steps_per_iteration))
 

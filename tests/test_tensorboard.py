@@ -80,11 +80,16 @@ def test_train_with_tensorboard_writes_events_beside_the_log(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(madpo.envs, "make_vec_env", make_fake_vec_env, raising=False)
-    monkeypatch.delenv(tb.ENV_SWITCH, raising=False)
+    environ = set(os.environ)
     run = tmp_path / "run"
     result = CliRunner().invoke(app, ["train", "algo=happo", *TINY, "--run-dir", str(run), "--tensorboard"])
-    os.environ.pop(tb.ENV_SWITCH, None)  # the command switches it on for its process
     assert result.exit_code == 0, result.output
+    # the switch is an argument, not an environment variable the process and its children would inherit
+    assert not [name for name in set(os.environ) - environ if "TENSORBOARD" in name.upper()]
+    plain = tmp_path / "plain"
+    result = CliRunner().invoke(app, ["train", "algo=happo", *TINY, "--run-dir", str(plain)])
+    assert result.exit_code == 0, result.output
+    assert not (plain / tb.EVENTS_DIR).exists()
     log = read_run(run / "run.mcap")
     got = scalars(run / tb.EVENTS_DIR)
     iterations = log.records[TOPIC_ITERATION]
@@ -115,14 +120,16 @@ def test_a_sweep_cell_with_live_tensorboard_writes_each_event_once_and_export_le
     def train(cfg, run_dir, sink, on_progress=None):  # noqa: ANN001, ANN202 -- runner's TrainFn
         return fake_train(cfg, run_dir, WithLoss(sink), on_progress)
 
-    monkeypatch.setenv(tb.ENV_SWITCH, "1")
     _, plans = setup_sweep(tmp_path)
     cell_dir = plans[0].cell_dir
-    assert runner.run_cell(cell_dir, train) == "done"
+    assert runner.run_cell(cell_dir, train, tensorboard=True) == "done"
     iterations = logged_iterations(cell_dir)
     got = scalars(cell_dir / tb.EVENTS_DIR)["iteration/loss"]
     assert [value for _, value in got] == [0.5 * i for i in iterations]  # each once: one writer, not two
     assert len(list((cell_dir / tb.EVENTS_DIR).iterdir())) == 1
+
+    assert runner.run_cell(plans[2].cell_dir, train) == "done"  # without the switch: no events
+    assert not (plans[2].cell_dir / tb.EVENTS_DIR).exists()
 
     running = plans[1].cell_dir
     write_log(running / "run.mcap", range(3))
@@ -130,3 +137,18 @@ def test_a_sweep_cell_with_live_tensorboard_writes_each_event_once_and_export_le
         result = CliRunner().invoke(app, ["export", "tensorboard", str(running)])
     assert result.exit_code == 0, result.output
     assert "still running" in result.output and not (running / tb.EVENTS_DIR).exists()
+
+
+@pytest.mark.parametrize("tensorboard", [True, False])
+def test_the_sweep_switch_reaches_the_cells_a_local_worker_runs(tmp_path: Path, tensorboard: bool) -> None:
+    """`madpo sweep --tensorboard`: the local executor hands the switch to its worker processes."""
+    from test_runner import setup_sweep
+    from test_runner_fakes import fake_train
+
+    from harness import sweep as sweeps
+    from harness.executors import ExecutorSettings, make_executor
+
+    _, plans = setup_sweep(tmp_path)
+    executor = make_executor("local", ExecutorSettings(workers=1), fake_train, tensorboard=tensorboard)
+    assert set(sweeps.run_cells(plans[:1], executor).values()) == {"done"}
+    assert (plans[0].cell_dir / tb.EVENTS_DIR).is_dir() == tensorboard

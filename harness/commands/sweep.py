@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
 import time
 from pathlib import Path
@@ -46,12 +45,8 @@ def sweep_command(
 ) -> None:
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
-    from harness import tensorboard as tb
     from harness.executors import EXECUTORS, ExecutorError, make_executor
     from harness.progress import LiveView, format_duration, read_snapshot, summary_line
-
-    if tensorboard:
-        os.environ[tb.ENV_SWITCH] = "1"  # the workers inherit it (local processes; Slurm exports the env)
 
     if executor not in EXECUTORS:
         fail(f"--executor {executor!r}: unknown executor; valid executors: {', '.join(EXECUTORS)}")
@@ -66,7 +61,7 @@ def sweep_command(
         return
     settings = dataclasses.replace(spec.executor, workers=workers or spec.executor.workers)
     try:
-        runner = make_executor(executor, settings)
+        runner = make_executor(executor, settings, tensorboard=tensorboard)
     except ExecutorError as exc:
         fail(str(exc))
     if detach and not runner.detached:

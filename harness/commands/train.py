@@ -68,12 +68,11 @@ def train(
     run_dir = run_dir or default_run_dir(cfg.algo.name, cfg.env.name, cfg.seed)
     try:
         _write_config(run_dir, cfg)
-        if tensorboard:
-            os.environ[tb.ENV_SWITCH] = "1"
         sink = tb.with_tensorboard(
             McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds),
             run_dir,
             int(cfg.train.n_envs) * int(cfg.train.rollout_steps),
+            live=tensorboard,
         )
     except OSError as exc:
         fail_unwritable(exc, run_dir, "--run-dir")

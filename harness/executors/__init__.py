@@ -146,8 +146,9 @@ class _InProcessJob(CellJob):
         from harness import runner  # the learning code's imports, only where a cell runs
 
         try:
+            executor = self._executor
             self._result = runner.run_cell(
-                self.cell_dir, self._executor.train_fn, self._executor.sink_factory
+                self.cell_dir, executor.train_fn, executor.sink_factory, executor.tensorboard
             )
         except BaseException:
             self._state, self._result = INTERRUPTED, "interrupted"
@@ -174,9 +175,11 @@ class InProcessExecutor(Executor):
         settings: ExecutorSettings | None = None,
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
+        tensorboard: bool = False,
     ) -> None:
         self.train_fn = train_fn
         self.sink_factory = sink_factory
+        self.tensorboard = tensorboard
 
     def map_cells(self, cell_dirs: Sequence[Path]) -> list[CellJob]:
         return [_InProcessJob(Path(d), self) for d in cell_dirs]
@@ -208,11 +211,13 @@ def make_executor(
     settings: ExecutorSettings | None = None,
     train_fn: runner.TrainFn | None = None,
     sink_factory: runner.SinkFactory | None = None,
+    tensorboard: bool = False,
 ) -> Executor:
     """Build the executor called `name`.
 
-    Every backend's constructor takes (settings, train_fn=..., sink_factory=...); the two functions must be
-    importable module-level functions (they are pickled to worker processes) or None for the real ones.
+    Every backend's constructor takes (settings, train_fn=..., sink_factory=..., tensorboard=...); the two
+    functions must be importable module-level functions (they are pickled to worker processes) or None for
+    the real ones; `tensorboard` is handed to every cell's run_cell (live TensorBoard events).
     """
     if name not in EXECUTORS:
         raise ExecutorError(f"unknown executor {name!r}; valid executors: {', '.join(EXECUTORS)}")
@@ -222,4 +227,6 @@ def make_executor(
     except ModuleNotFoundError as exc:
         raise ExecutorError(f"executor {name!r} is not available: {exc}") from None
     cls = getattr(module, class_name)
-    return cls(settings or ExecutorSettings(), train_fn=train_fn, sink_factory=sink_factory)
+    return cls(
+        settings or ExecutorSettings(), train_fn=train_fn, sink_factory=sink_factory, tensorboard=tensorboard
+    )

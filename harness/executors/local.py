@@ -45,6 +45,7 @@ from harness.executors import (
 
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 STOP_GRACE_SECONDS = 60.0  # how long a worker gets to leave its cell resumable before SIGKILL
+TENSORBOARD_ARG = "tensorboard"  # a worker's last argument: its cells write TensorBoard events too ("": not)
 
 
 def _stop_on_sigterm(signum: int, frame: object) -> None:
@@ -71,7 +72,7 @@ def resolve_function(ref: str) -> Any:
     return target
 
 
-def _worker_main(fd: int, train_ref: str, sink_ref: str) -> None:
+def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool) -> None:
     """A worker process: receive cell dirs, run each, answer (cell_dir, result, error)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)
@@ -87,7 +88,8 @@ def _worker_main(fd: int, train_ref: str, sink_ref: str) -> None:
         if cell_dir is None:
             return
         try:
-            conn.send((cell_dir, runner.run_cell(Path(cell_dir), train_fn, sink_factory), None))
+            result = runner.run_cell(Path(cell_dir), train_fn, sink_factory, tensorboard)
+            conn.send((cell_dir, result, None))
         except SystemExit:
             conn.send((cell_dir, "interrupted", None))
             return
@@ -141,6 +143,7 @@ class LocalExecutor(Executor):
         settings: ExecutorSettings | None = None,
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
+        tensorboard: bool = False,
     ) -> None:
         settings = settings or ExecutorSettings()
         workers = settings.workers if settings.workers is not None else (os.cpu_count() or 1)
@@ -149,6 +152,7 @@ class LocalExecutor(Executor):
         self.workers = workers
         self._train_ref = function_ref(train_fn)
         self._sink_ref = function_ref(sink_factory)
+        self.tensorboard = tensorboard
         self._queue: deque[_LocalJob] = deque()
         self._pool: list[_Worker] = []
         self._lock = threading.Lock()
@@ -227,6 +231,7 @@ class LocalExecutor(Executor):
                 str(child_sock.fileno()),
                 self._train_ref,
                 self._sink_ref,
+                TENSORBOARD_ARG if self.tensorboard else "",
             ],
             pass_fds=(child_sock.fileno(),),
             env=env,
@@ -352,4 +357,4 @@ class LocalExecutor(Executor):
 
 
 if __name__ == "__main__":
-    _worker_main(int(sys.argv[1]), sys.argv[2], sys.argv[3])
+    _worker_main(int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4] == TENSORBOARD_ARG)
