@@ -14,7 +14,7 @@ from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from madpo import plugins
 from madpo.algos.settings import settings_of
@@ -33,7 +33,27 @@ from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
 
-ACTIVATIONS = ("relu",)  # the networks are ReLU MLPs (madpo/nets.py)
+# Each value has one key. These were second names of a value, each with the key that holds it: a config
+# written before has both (config.yaml read train.n_envs from env.n_envs, eval.interval from
+# budget.eval_interval). upgrade_resolved drops the second name, an override of it is refused naming the
+# key to set, and a group file that still sets it (a plugin's older scenario or budget file) gives its
+# value to the key.
+MOVED_KEYS: dict[str, str] = {
+    "env.n_envs": "train.n_envs",
+    "env.rollout_steps": "train.rollout_steps",
+    "env.hidden": "train.hidden",
+    "env.actor_lr": "train.actor_lr",
+    "env.critic_lr": "train.critic_lr",
+    "env.clip": "train.clip",
+    "budget.eval_interval": "eval.interval",
+    "budget.eval_episodes": "eval.episodes",
+    "budget.checkpoint_every": "log.checkpoint_every",
+}
+# Keys nothing read, and why they are gone; dropped like MOVED_KEYS' old names, refused as overrides.
+RETIRED_KEYS: dict[str, str] = {
+    "train.activation": "the networks are ReLU MLPs, madpo/nets.py; no key changes that",
+    "env.suite": "a scenario's suite is its family's, madpo/envs/catalog.py, and `madpo envs` lists it",
+}
 
 
 def config_dirs() -> list[Path]:
@@ -118,6 +138,17 @@ def _check_override_syntax(overrides: list[str]) -> None:
             raise ConfigError(f"override {item!r}: must be key=value")
 
 
+def _check_removed_keys(overrides: list[str]) -> None:
+    """An override of a key that moved or was retired: one line naming the key to set instead."""
+    for item in overrides:
+        key, _, value = item.partition("=")
+        if key in MOVED_KEYS:
+            new = MOVED_KEYS[key]
+            raise ConfigError(f"unknown config key {key!r}: its value's one key is {new}; set {new}={value}")
+        if key in RETIRED_KEYS:
+            raise ConfigError(f"unknown config key {key!r}: removed ({RETIRED_KEYS[key]})")
+
+
 def _one_line(exc: Exception) -> str:
     text = " ".join(str(exc).split())
     # Hydra appends a hint about HYDRA_FULL_ERROR that does not help here.
@@ -158,14 +189,17 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     """
     overrides = list(overrides)
     _check_override_syntax(overrides)
+    _check_removed_keys(overrides)
     config_dirs()  # loads the plugins, whose scenarios, algorithms and config groups the checks know
     _check_choices(overrides)
     try:
         cfg = _compose(overrides)
     except Exception as exc:  # Hydra raises several exception types for bad overrides
         raise ConfigError(_override_error(exc, overrides)) from None
+    composed = OmegaConf.to_container(cfg, resolve=False)
+    _move_older_group_keys(composed)
     try:
-        resolved = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+        resolved = OmegaConf.to_container(OmegaConf.create(composed), resolve=True, throw_on_missing=True)
     except Exception as exc:
         raise ConfigError(f"cannot resolve config: {_one_line(exc)}") from None
     cfg = OmegaConf.create(resolved)
@@ -175,6 +209,27 @@ def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
     return cfg
 
 
+def _pop(data: dict[str, Any], key: str) -> tuple[bool, Any]:
+    """Remove dotted `key` from nested dicts; (whether it was there, its value)."""
+    group, _, name = key.partition(".")
+    node = data.get(group)
+    if not isinstance(node, dict) or name not in node:
+        return False, None
+    return True, node.pop(name)
+
+
+def _move_older_group_keys(composed: dict[str, Any]) -> None:
+    """A group file written for the older layout (a plugin's env/<scenario>.yaml with n_envs, hidden, ...
+    under env, or a budget with eval_interval) gives each value to its key, unless that key has one."""
+    for old, new in MOVED_KEYS.items():
+        found, value = _pop(composed, old)
+        group, _, name = new.partition(".")
+        if found and composed.get(group, {}).get(name) == MISSING:
+            composed[group][name] = value
+    for old in RETIRED_KEYS:
+        _pop(composed, old)
+
+
 # Every numeric key of every composed config, with its type and range. validate() refuses a numeric key
 # that is missing here (tests compose every algorithm x scenario x preset), so a new key cannot slip
 # through unchecked. Sizes and counts are >= 1; rates, widths and times are finite and > 0 or >= 0.
@@ -182,24 +237,29 @@ BOUNDS: dict[str, Bound] = {
     "seed": SEED,
     "torch_threads": COUNT,
     "budget.total_steps": COUNT,
-    "budget.checkpoint_every": COUNT,
     "log.checkpoint_every": COUNT,
     "log.flush_seconds": NONNEGATIVE,
     "log.keep_checkpoints": Bound(integer=True, low=0),  # 0: keep no policy snapshots
-    "budget.eval_interval": Bound(integer=True, low=0),  # 0: no evaluation
-    "budget.eval_episodes": COUNT,
-    "eval.interval": Bound(integer=True, low=0),
+    "eval.interval": Bound(integer=True, low=0),  # 0: no evaluation
     "eval.episodes": COUNT,
     "eval.n_envs": COUNT,
-    **{f"{group}.{key}": COUNT for group in ("train", "env") for key in ("n_envs", "rollout_steps")},
     **{
         f"train.{key}": COUNT
-        for key in ("ppo_epochs", "num_minibatches", "critic_epochs", "critic_num_minibatches")
+        for key in (
+            "n_envs",
+            "rollout_steps",
+            "ppo_epochs",
+            "num_minibatches",
+            "critic_epochs",
+            "critic_num_minibatches",
+        )
     },
-    **{f"{group}.{key}": POSITIVE for group in ("train", "env") for key in ("actor_lr", "critic_lr", "clip")},
     **{
         f"train.{key}": POSITIVE
         for key in (
+            "actor_lr",
+            "critic_lr",
+            "clip",
             "max_grad_norm",
             "huber_delta",
             "opti_eps",
@@ -216,7 +276,7 @@ BOUNDS: dict[str, Bound] = {
     "env.agent_obsk": Bound(integer=True, low=0),
 }
 SWITCHES = ("train.layer_norm", "train.obs_standardize", "train.value_norm")
-LAYER_SIZES = ("train.hidden", "env.hidden")  # lists of layer widths: non-empty, each a count
+LAYER_SIZES = ("train.hidden",)  # lists of layer widths: non-empty, each a count
 
 
 def _leaves(node: Any, prefix: str = "") -> list[tuple[str, Any]]:
@@ -264,7 +324,7 @@ def validate(cfg: DictConfig) -> None:
         cfg.env.obs_mode,
         f"must be one of {', '.join(OBS_MODES)}",
     )
-    for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS), ("activation", ACTIVATIONS)):
+    for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS)):
         value = cfg.train[key]
         require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
 
@@ -293,9 +353,11 @@ MADPO_ADDED_KEYS: dict[str, Any] = {
 def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
     """A resolved config written under an older layout of the tree, in today's layout: the same run.
 
-    Each step is a key that moved between the tree's files, changing a config's text (and with it a
-    sweep cell's id and a checkpoint's identity) but no value the trainer reads. Reading old configs
-    through this lets a resumed sweep adopt its cells and a checkpoint match its run (harness/sweep/plan.py).
+    Each step is a change of the tree's layout (a key moved between its files, a second name or an unread
+    key dropped, a key added with the value that leaves a run as it was), changing a config's text (and
+    with it a sweep cell's id and a checkpoint's identity) but no value the trainer reads. Reading old
+    configs through this lets a resumed sweep adopt its cells and a checkpoint match its run
+    (harness/sweep/plan.py).
     """
     upgraded = copy.deepcopy(data)
     env = upgraded.get("env")
@@ -310,6 +372,11 @@ def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
         # MADPO's knobs beyond the paper were added with defaults that leave a run as it was
         for key, default in MADPO_ADDED_KEYS.items():
             algo.setdefault(key, default)
+    # One key per value: the second names (env.n_envs beside train.n_envs, budget.eval_interval beside
+    # eval.interval, ...; MOVED_KEYS) and the keys nothing read (train.activation, env.suite) are dropped.
+    # The key kept holds the value the trainer read, also where an override had set it apart.
+    for old in (*MOVED_KEYS, *RETIRED_KEYS):
+        _pop(upgraded, old)
     return upgraded
 
 

@@ -176,8 +176,8 @@ def _load_checkpoint(path: Path, cfg: DictConfig) -> dict[str, Any]:
         raise TrainingError(f"{path}: not a madpo checkpoint of format {CHECKPOINT_FORMAT}")
     if not _same_run(payload.get("identity"), cfg):
         raise TrainingError(
-            f"{path}: written by a run with a different config (only budget.* and log.* may change on "
-            "resume); use another run directory"
+            f"{path}: written by a run with a different config (only budget.*, eval.* and log.* may "
+            "change on resume); use another run directory"
         )
     return payload
 

@@ -43,7 +43,7 @@ def test_table_2_values_reach_the_resolved_config(env: str) -> None:
 def test_table_1_values() -> None:
     cfg = compose_config([])
     assert (cfg.train.gamma, cfg.train.final_gain, cfg.train.ppo_epochs) == (0.99, 0.01, 5)
-    assert (cfg.train.n_envs, cfg.train.rollout_steps, cfg.train.activation) == (20, 200, "relu")
+    assert (cfg.train.n_envs, cfg.train.rollout_steps) == (20, 200)
 
 
 def test_each_suite_has_its_rollout_shape_and_paper_budget() -> None:
