@@ -36,9 +36,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from madpo import divergence
 from madpo.config import compose_config
-from madpo.divergence import conditional_cs_divergence, eq11_reference, state_grams, subsample_indices
+from madpo.divergence import conditional_cs_divergence, eq11_reference, series, state_grams, subsample_indices
 
 N_AGENTS = 6
 ACTION_STD = 0.5
@@ -186,12 +185,12 @@ def best_times(fns: list, reps: int) -> list[float]:
 @contextmanager
 def kernels_built():
     """Every estimate in its kernel form (the kernel series off), to time it beside the series."""
-    saved = divergence._SERIES_MAX_EXPONENT
-    divergence._SERIES_MAX_EXPONENT = 0.0
+    saved = series.MAX_EXPONENT
+    series.MAX_EXPONENT = 0.0
     try:
         yield
     finally:
-        divergence._SERIES_MAX_EXPONENT = saved
+        series.MAX_EXPONENT = saved
 
 
 def time_one_size(sp, ap, sq, aq, sigma: float, reps: int) -> list[float]:

@@ -1,4 +1,4 @@
-"""The divergence estimators of madpo/divergence.py against closed forms, the literal Eq. 11, and torch."""
+"""The divergence estimators of madpo/divergence/ against closed forms, the literal Eq. 11, and torch."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from gaussian_closed_forms import (
     smoothed_gaussian_cs_divergence,
 )
 
-from madpo import divergence
 from madpo.divergence import (
     conditional_cs_divergence,
     conditional_cs_divergences,
@@ -22,6 +21,8 @@ from madpo.divergence import (
     gaussian_entropy,
     gaussian_gram,
     gaussian_kl,
+    paths,
+    series,
     squared_distances,
     state_grams,
     subsample_indices,
@@ -93,6 +94,43 @@ def test_estimator_is_the_eq11_reference(sigma, da):
     torch.testing.assert_close(
         conditional_cs_divergence(sp, ap, sq, aq, sigma), expected, rtol=1e-9, atol=1e-14
     )
+
+
+@pytest.mark.parametrize(
+    ("sigma", "state_sigma", "da", "path"),
+    [
+        (1.0, 3.0, 2, paths.Path.LOG1P),
+        (3.0, 0.7, 1, paths.Path.LOG1P),
+        (30.0, 2.0, 1, paths.Path.SERIES),
+        (40.0, 0.8, 1, paths.Path.SERIES),
+    ],
+)
+def test_separate_state_width_is_the_eq11_reference_with_that_width(
+    sigma, state_sigma, da, path, monkeypatch
+):
+    # Actions in [-1, 1], so at sigma 30 and 40 the kernel series applies; the value and the gradient in
+    # pi's actions agree to 1e-9 along both paths.
+    sp, ap, sq, aq = random_sets(60, 45, 4, da, seed=2, shift=0.3)
+    ap, aq = torch.tanh(ap), torch.tanh(aq)
+    taken, choose_path = [], paths.choose_path
+
+    def spy(*args, **kwargs):
+        choice = choose_path(*args, **kwargs)
+        taken.append(choice.path)
+        return choice
+
+    monkeypatch.setattr(paths, "choose_path", spy)
+    actions = ap.clone().requires_grad_(True)
+    value = conditional_cs_divergence(sp, actions, sq, aq, sigma=sigma, state_sigma=state_sigma)
+    (grad,) = torch.autograd.grad(value, actions)
+    assert path in taken and (paths.Path.SERIES in taken) == (path is paths.Path.SERIES)
+    reference_actions = ap.clone().requires_grad_(True)
+    expected = eq11_reference(sp, reference_actions, sq, aq, sigma, state_sigma=state_sigma)
+    (expected_grad,) = torch.autograd.grad(expected, reference_actions)
+    torch.testing.assert_close(value, expected.detach(), rtol=1e-9, atol=0)
+    torch.testing.assert_close(grad, expected_grad, rtol=1e-9, atol=1e-9 * expected_grad.abs().max().item())
+    # the state width matters: with one width for both kernels the estimate is another one
+    assert abs(conditional_cs_divergence(sp, ap, sq, aq, sigma).item() - value.item()) > 1e-3 * value.item()
 
 
 def test_estimator_is_the_literal_eq11_when_the_kernels_are_tiny():
@@ -236,7 +274,7 @@ def test_identical_sample_sets_give_zero():
     for sigma in (0.05, 1.0):
         assert conditional_cs_divergence(sp, ap, sp, ap, sigma).item() == 0.0
         assert conditional_cs_divergence(sp, ap, sp.clone(), ap.clone(), sigma).item() == 0.0
-    assert divergence._series_applies(0.5 / 1e3**2, ap)
+    assert series.applies(0.5 / 1e3**2, ap)
     assert abs(conditional_cs_divergence(sp, ap, sp, ap, 1e3).item()) < 1e-12
     assert abs(conditional_cs_divergence(sp, ap, sp.clone(), ap.clone(), 1e3).item()) < 1e-12
 
@@ -373,14 +411,14 @@ def _mutual_divergence(sigma, dtype=F64):
 @pytest.mark.parametrize("sigma", [15.0, 30.0, 1e3])
 def test_kernel_series_is_the_exact_estimate(sigma, monkeypatch):
     values, grad, (states, current, preceding, previous_states, previous) = _mutual_divergence(sigma)
-    assert divergence._series_applies(0.5 / sigma**2, current, preceding, previous)
+    assert series.applies(0.5 / sigma**2, current, preceding, previous)
     if sigma < 100:  # where the literal form keeps its own float64 digits
         expected = [
             eq11_reference(states, current, states, preceding, sigma),
             eq11_reference(states, current, previous_states, previous, sigma),
         ]
         torch.testing.assert_close(values, torch.stack(expected).detach(), rtol=1e-8, atol=0)
-    monkeypatch.setattr(divergence, "_SERIES_MAX_EXPONENT", 0.0)  # every kernel built, as below sigma 15
+    monkeypatch.setattr(series, "MAX_EXPONENT", 0.0)  # every kernel built, as below sigma 15
     exact_values, exact_grad, _ = _mutual_divergence(sigma)
     torch.testing.assert_close(values, exact_values, rtol=1e-8, atol=0)
     torch.testing.assert_close(grad, exact_grad, rtol=1e-8, atol=0)
@@ -397,11 +435,11 @@ def test_kernel_series_keeps_float32_precision():
 
 def test_kernel_series_applies_only_where_it_is_accurate():
     box = torch.tensor([[-1.0], [1.0], [0.2]])
-    assert divergence._series_applies(0.5 / 15.0**2, box)  # |a - b|^2 / 2 sigma^2 <= 4 / 450
-    assert not divergence._series_applies(0.5 / 14.0**2, box)  # 4 / 392 > 1e-2
-    assert not divergence._series_applies(0.5 / 15.0**2, box, box * 1.2)  # the pairs across both sets
-    assert not divergence._series_applies(0.5 / 1e3**2, torch.zeros(3, 2))  # one-dimensional actions only
-    assert not divergence._series_applies(0.5 / 1e3**2, torch.tensor([[0.0], [math.nan]]))
+    assert series.applies(0.5 / 15.0**2, box)  # |a - b|^2 / 2 sigma^2 <= 4 / 450
+    assert not series.applies(0.5 / 14.0**2, box)  # 4 / 392 > 1e-2
+    assert not series.applies(0.5 / 15.0**2, box, box * 1.2)  # the pairs across both sets
+    assert not series.applies(0.5 / 1e3**2, torch.zeros(3, 2))  # one-dimensional actions only
+    assert not series.applies(0.5 / 1e3**2, torch.tensor([[0.0], [math.nan]]))
 
 
 def test_shared_states_can_be_passed_once():
