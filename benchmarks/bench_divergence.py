@@ -307,7 +307,7 @@ def main() -> None:
         f"\nCost, 1 thread, best of {args.timing_reps}: StateGrams, one gradient step with them, the literal"
     )
     print("Eq. 11 (autograd), and the step with every action kernel built ('kernels': the form below")
-    print("sigma 15; at the paper's sigma the estimator uses the kernel series, madpo/divergence.py);")
+    print("sigma 15; at the paper's sigma the estimator uses the kernel series, madpo/divergence/series.py);")
     print("ms/iter = MADPO per iteration at the paper's settings")
     print(
         f"({ESTIMATES_PER_ITERATION} steps + {GRAMS_PER_ITERATION} StateGrams; "

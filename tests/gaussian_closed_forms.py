@@ -1,4 +1,4 @@
-"""Closed forms for Gaussians: what the conditional CS estimator (madpo/divergence.py) must converge to.
+"""Closed forms for Gaussians: what the conditional CS estimator (madpo/divergence/) must converge to.
 
 Test references only: the CS divergence and Renyi-2 entropy of Gaussians, the kernel-smoothed CS divergence,
 and the large-sample limit of Eq. 11 for linear-Gaussian policies on Gaussian states.
@@ -122,7 +122,7 @@ def conditional_cs_limit(
     k_p(s) = E_p[K(s - s')] are the kernel-smoothed densities (Gaussians with sigma^2 added to the
     covariance; K is unnormalised, and its constants cancel between the four terms). Each T is a
     Gaussian integral. The limit is log T_pp + log T_qq - log T_pq - log T_qp; with zero gains it equals
-    twice smoothed_gaussian_cs_divergence of the action distributions (on scale: madpo/divergence.py).
+    twice smoothed_gaussian_cs_divergence of the action distributions (on scale: madpo/divergence/eq11.py).
     """
     assert math.isfinite(sigma) and sigma > 0, f"sigma must be a positive kernel width, got {sigma!r}"
     ds = _as64(policy_p.state_mean).shape[0]

@@ -2,7 +2,7 @@
 
     J(pi^i) = r^E + (lam / sigma) D(pi_k^i || pibar_k^{i-1}) + ((1 - lam) / sigma) D(pi_k^i || pibar_{k-1}^i),
 
-maximised, with D the conditional Cauchy-Schwarz estimator of Eq. 11 (madpo/divergence.py).
+maximised, with D the conditional Cauchy-Schwarz estimator of Eq. 11 (madpo/divergence/).
 
 - pibar_k^{i-1}, the inter-agent side: the agent updated just before in this iteration's order (the
   first has none). Its samples at this iteration's states are, with algo.preceding_samples=fresh,
