@@ -296,6 +296,8 @@ def validate(cfg: DictConfig) -> None:
     for key, value in _leaves(cfg):
         if key.startswith("algo."):
             continue  # the algorithm's settings check its own keys, below
+        if key.startswith("env.kwargs."):
+            continue  # env=pettingzoo: the factory's own keyword arguments, which it checks
         bound = BOUNDS.get(key)
         if bound is not None:
             require(bound.admits(value), key, value, bound.what)

@@ -99,6 +99,7 @@ class Evaluator:
             seed=eval_seed(self.seed, 0),
             max_episode_steps=env.max_episode_steps,
             action_map=cfg.train.action_map,
+            env_config=env,
         )
         obs_dim = max(self.venv.obs_dims)  # zero-padded to the largest, as the rollout's
         self.current = Observations(self.venv, obs_dim, self.venv.state_dim, cfg.train.obs_standardize)

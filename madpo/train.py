@@ -236,15 +236,19 @@ def build(cfg: DictConfig) -> tuple[Any, Algorithm, Collector]:
     torch.set_num_threads(cfg.torch_threads)
     algo_seed, noise_seed = _seed_everything(cfg.seed)
     env = cfg.env
-    venv = envs.make_vec_env(
-        env.name,
-        n_envs=cfg.train.n_envs,
-        obs_mode=env.obs_mode,
-        agent_obsk=env.agent_obsk,
-        seed=cfg.seed,
-        max_episode_steps=env.max_episode_steps,
-        action_map=cfg.train.action_map,
-    )
+    try:
+        venv = envs.make_vec_env(
+            env.name,
+            n_envs=cfg.train.n_envs,
+            obs_mode=env.obs_mode,
+            agent_obsk=env.agent_obsk,
+            seed=cfg.seed,
+            max_episode_steps=env.max_episode_steps,
+            action_map=cfg.train.action_map,
+            env_config=env,
+        )
+    except envs.ScenarioError as exc:  # e.g. env=pettingzoo's factory cannot be imported: one line
+        raise TrainingError(str(exc)) from None
     try:
         spec = env_spec(venv, cfg.train.action_map)
         try:

@@ -46,6 +46,7 @@ def make_vec_env(
     seed: int = 0,
     max_episode_steps: int = 1000,
     action_map: str = "clip",
+    env_config: Any = None,
 ) -> VecEnv:
     """`n_envs` copies of scenario `name` (e.g. "HalfCheetah-6x1") stepped together in this process, built by
     the factory of the scenario's family (madpo.envs.catalog).
@@ -54,6 +55,8 @@ def make_vec_env(
     "local": MaMuJoCo's per-agent observation of joints within `agent_obsk` hops. The same seed gives the
     same trajectories bit for bit. `action_map` (MaMuJoCo; see MaMuJoCoVecEnv._controls): "clip" or
     "affine"; the Bi-DexHands ports clip to [-1, 1] as the originals do, which both names mean there.
+    `env_config` is the run's env config group, which a configured family reads (env=pettingzoo: the
+    factory and its keyword arguments); the others ignore it.
     Raises ScenarioError (unknown or Isaac Gym scenario, checked first) or
     ValueError (bad argument), each with a one-line message.
     """
@@ -65,4 +68,5 @@ def make_vec_env(
         seed=seed,
         max_episode_steps=max_episode_steps,
         action_map=action_map,
+        env_config=env_config,
     )

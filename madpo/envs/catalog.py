@@ -76,19 +76,25 @@ class Family:
     factory: Callable[..., VecEnv] | str | None  # "module:attribute" is imported on first build
     note: str = ""
     why: str = ""
+    # The factory builds whatever the run's env config names (env=pettingzoo: env.factory, env.kwargs): it
+    # also gets that config group, as `env_config`, and the family has no dims of its own to show.
+    configured: bool = False
 
     @property
     def runnable(self) -> bool:
         return self.factory is not None
 
-    def build(self, name: str, **arguments: Any) -> VecEnv:
-        """Scenario `name` (one of this family's) built by the factory with make_vec_env's arguments."""
+    def build(self, name: str, env_config: Any = None, **arguments: Any) -> VecEnv:
+        """Scenario `name` (one of this family's) built by the factory with make_vec_env's arguments (and
+        `env_config`, the run's env group, for a configured family)."""
         factory = self.factory
         if factory is None:
             raise ScenarioError(f"scenario {name!r} cannot run here: {self.why or self.note}")
         if isinstance(factory, str):
             module, _, attribute = factory.partition(":")
             factory = getattr(importlib.import_module(module), attribute)
+        if self.configured:
+            arguments["env_config"] = env_config
         return factory(name, **arguments)
 
 
@@ -179,6 +185,18 @@ ISAAC_DEXHANDS = register_family(
         None,
         note="needs Isaac Gym",
         why="a Bi-DexHands task that needs Isaac Gym and Bi-DexHands, which cannot be installed from PyPI",
+    )
+)
+
+# Any PettingZoo ParallelEnv with Box actions, built by the factory its config names
+# (madpo/envs/pettingzoo.py).
+PETTINGZOO = register_family(
+    Family(
+        "pettingzoo",
+        ("pettingzoo",),
+        "madpo.envs.pettingzoo:make_pettingzoo_vec_env",
+        note="any PettingZoo ParallelEnv with Box actions: env.factory=package.module:function",
+        configured=True,
     )
 )
 

@@ -36,8 +36,8 @@ class ScenarioInfo:
 def scenario_info(name: str, agent_obsk: int = 1) -> ScenarioInfo:
     """Dims of `name` in every observation mode (local ones at neighbourhood depth `agent_obsk`)."""
     family = family_of(name)  # unknown names raise the catalog's one-line message
-    if not family.runnable:
-        return ScenarioInfo(name, family.suite, False, note=family.note)
+    if not family.runnable or family.configured:  # a configured family's dims are its config's env's
+        return ScenarioInfo(name, family.suite, family.runnable, note=family.note)
     from madpo.envs import make_vec_env  # MuJoCo and torch: only when dims are built
 
     obs_dims = {}
