@@ -165,6 +165,51 @@ def summary_line(snapshot: SweepSnapshot) -> str:
     )
 
 
+MAX_LISTED_FAILURES = 10  # failed cells named one per line in a sweep's closing summary
+
+
+def sweep_outcome(snapshot: SweepSnapshot, elapsed: str, report: str) -> tuple[list[str], int]:
+    """The closing lines of `madpo sweep` and its exit code: 0 only when every cell of the grid is done.
+
+    Otherwise 1, with the cells not done counted by status (pending: never started; interrupted:
+    stopped, resumable; running: held by another process; failed, with each one's reason; damaged
+    state records) and what to do about each.
+    """
+    total = len(snapshot.rows) + len(snapshot.damaged)
+    done = snapshot.count("done")
+    failed = [row for row in snapshot.rows if row.status == "failed"]
+    if done == total and total > 0:
+        return [
+            f"sweep {snapshot.name} finished in {elapsed}: {done} of {total} cells done, 0 failed; "
+            f"report: {report}"
+        ], 0
+    counts = [
+        (snapshot.count("pending"), "pending (never started)"),
+        (snapshot.count("interrupted"), "interrupted (resumable)"),
+        (snapshot.count("running"), "running in another process"),
+        (len(failed), "failed"),
+        (len(snapshot.damaged), "with a damaged state record"),
+    ]
+    described = ", ".join(f"{n} {what}" for n, what in counts if n)
+    lines = [
+        f"sweep {snapshot.name} ended in {elapsed} with {total - done} of {total} cells not done: "
+        f"{described or 'no cells'}; {done} done; report: {report}"
+    ]
+    for row in failed[:MAX_LISTED_FAILURES]:
+        lines.append(f"failed {row.cell_id}: {row.error or 'no error recorded'}")
+    if len(failed) > MAX_LISTED_FAILURES:
+        lines.append(f"... and {len(failed) - MAX_LISTED_FAILURES} more failed cells (madpo status --all)")
+    lines.extend(f"damaged: {line}" for line in snapshot.damaged)
+    if snapshot.count("pending") or snapshot.count("interrupted"):
+        lines.append("pending and interrupted cells start or resume when the same command runs again")
+    if failed:
+        lines.append(
+            f"{len(failed)} cells failed (errors in their state.json); "
+            "run again with --rerun-failed to retry them"
+        )
+    return lines, 1
+
+
 def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> list[str]:
     """The summary line, a table of running (or, with show_all, every) cell, and failed cells' errors.
 

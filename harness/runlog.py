@@ -10,6 +10,7 @@ the first incomplete or damaged record (docs/stack.md, MCAP section, describes t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -28,6 +29,8 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
+
+from harness import runstate
 
 ITERATION_FIELD = "iteration"
 MESSAGE_ENCODING = "json"
@@ -347,9 +350,11 @@ class McapSink:
         if isinstance(start_iteration, bool) or not isinstance(start_iteration, int) or start_iteration < 0:
             raise RunLogError(f"{self.path}: start_iteration must be an int >= 0, got {start_iteration!r}")
         kept = self._recover(start_iteration)
-        tmp = self.path.with_name(self.path.name + ".tmp")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        file = open(tmp, "wb")  # noqa: SIM115 -- stays open for the sink's lifetime
+        # A unique temporary name, created with O_EXCL: a file or link planted beside the log is never
+        # written through.
+        fd, tmp = runstate.create_temp(self.path)
+        file = os.fdopen(fd, "wb")
         try:
             self._file = file
             self._writer = Writer(
@@ -363,11 +368,14 @@ class McapSink:
             self._pending_metadata.clear()
             self._sync()
             os.replace(tmp, self.path)
-        except BaseException:
+        except BaseException as exc:
             self._writer = None
             self._file = None
-            file.close()
+            with contextlib.suppress(OSError):
+                file.close()
             tmp.unlink(missing_ok=True)
+            if isinstance(exc, OSError):
+                raise runstate.with_filename(exc, self.path) from None
             raise
         _fsync_dir(self.path.parent)
 
@@ -386,15 +394,16 @@ class McapSink:
             raise RunLogError(
                 f"{self.path}: record on topic {topic!r} at iteration {iteration}: {exc}"
             ) from None
-        if topic not in self._channels:
-            self._add(topic, data, None, _schema_for(topic, record))
-        else:
-            self._add(topic, data, None, None)
-        now = time.monotonic()
-        if self._chunk_opened is None:
-            self._chunk_opened = now
-        if now - self._chunk_opened >= self.flush_seconds:
-            self._end_chunk()
+        with self._naming_the_file():
+            if topic not in self._channels:
+                self._add(topic, data, None, _schema_for(topic, record))
+            else:
+                self._add(topic, data, None, None)
+            now = time.monotonic()
+            if self._chunk_opened is None:
+                self._chunk_opened = now
+            if now - self._chunk_opened >= self.flush_seconds:
+                self._end_chunk()
 
     def set_metadata(self, name: str, data: dict[str, str]) -> None:
         bad = [key for key, value in data.items() if not (isinstance(key, str) and isinstance(value, str))]
@@ -405,13 +414,15 @@ class McapSink:
         if self._writer is None:
             self._pending_metadata.append((name, dict(data)))
         else:
-            self._writer.add_metadata(name, dict(data))
-            self._file.flush()  # metadata sits outside chunks: hand it to the OS now
+            with self._naming_the_file():
+                self._writer.add_metadata(name, dict(data))
+                self._file.flush()  # metadata sits outside chunks: hand it to the OS now
 
     def flush(self) -> None:
         """Close the open chunk and fsync: every record written so far survives a crash."""
         if self._writer is not None:
-            self._sync()
+            with self._naming_the_file():
+                self._sync()
 
     def close(self) -> None:
         """Write the summary and footer and fsync; the file then reads with mcap's seeking reader."""
@@ -422,11 +433,13 @@ class McapSink:
         self._writer = self._file = None
         self._closed = True
         try:
-            writer.finish()
-            file.flush()
-            os.fsync(file.fileno())
+            with self._naming_the_file():
+                writer.finish()
+                file.flush()
+                os.fsync(file.fileno())
         finally:
-            file.close()
+            with contextlib.suppress(OSError):
+                file.close()  # a close that fails again (a full disk) adds nothing to the first error
 
     def __enter__(self) -> McapSink:
         return self
@@ -435,6 +448,14 @@ class McapSink:
         self.close()
 
     # -- internals -----------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def _naming_the_file(self) -> Iterator[None]:
+        """An OSError from writing the open log (a full disk) names the log's path."""
+        try:
+            yield
+        except OSError as exc:
+            raise runstate.with_filename(exc, self.path) from None
 
     def _recover(self, start_iteration: int) -> _Scan | None:
         """The earlier attempt's log, when one must be kept (start_iteration > 0 and a file exists)."""

@@ -7,7 +7,13 @@ Every executor (in-process, local workers, Slurm) ends up here, so the rules liv
 - the state says done only after the log is closed and flushed, and every state write is atomic;
 - an exception marks the cell failed with the tail of its traceback; an interrupt (KeyboardInterrupt,
   SystemExit from a signal handler) leaves it "running", which reads as interrupted once the lock is
-  released, so the next sweep resumes it.
+  released, so the next sweep resumes it;
+- a cell runs the config its id names: config.yaml (or what madpo.config.upgrade_config makes of an
+  older layout of it) must hash to the id, else the cell is refused (failed, with one line saying so);
+  train_run checks the checkpoint against that config;
+- a full or read-only file system (runstate.DISK_ERRORS) raises runstate.DiskFullError with one line
+  naming the file; the temporary files are gone, the last checkpoint and state are kept, and the cell
+  reads as interrupted.
 """
 
 from __future__ import annotations
@@ -145,70 +151,132 @@ def run_cell(
     cell_dir = Path(cell_dir)
     lock = runstate.CellLock(cell_dir)
     cell_start = time.perf_counter()
-    if not lock.acquire():
-        return LOCKED
     try:
-        # Read the state only with the lock held: another process may have just finished the cell.
-        state = runstate.read_state(cell_dir)
-        if state["status"] in ("done", "failed"):
-            return state["status"]
-        from madpo.config import upgrade_config  # the learning stack loads in the worker, not at import
-
-        # upgrade_config: a cell written under an older layout of the config tree runs as it was.
-        cfg = upgrade_config(OmegaConf.load(cell_dir / runstate.CONFIG_FILE))
-        OmegaConf.set_readonly(cfg, True)
-        state = runstate.update_state(
-            cell_dir,
-            status="running",
-            attempts=int(state.get("attempts", 0)) + 1,
-            started=runstate.now(),
-            finished=None,
-            error_tail=None,
-            git_commit=runstate.git_commit(),
-            host=socket.gethostname(),
-            pid=os.getpid(),
-        )
-        train = train_fn or _default_train_fn()
-        make_sink = sink_factory or _default_sink_factory()
-        cell_metadata = {
-            key: str(state[key]) for key in ("sweep", "cell_id", "algo", "env", "seed") if key in state
-        }
-        cell_metadata["overrides"] = json.dumps(state.get("overrides", {}), sort_keys=True)
-        log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
-        steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
-        sink = _CellSink(
-            with_tensorboard(log_sink, cell_dir, steps_per_iteration, live=tensorboard), cell_metadata
-        )
-        progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
-        try:
-            train_start = time.perf_counter()
-            summary = train(cfg, cell_dir, sink, progress)
-            train_seconds = time.perf_counter() - train_start
-            log_seconds_in_train = sink.seconds  # the close below is counted in cell - train
-            sink.close()
-        except Exception:
-            tail = error_tail(traceback.format_exc())
-            _close_quietly(sink)
-            runstate.update_state(cell_dir, status="failed", finished=runstate.now(), error_tail=tail)
-            return "failed"
-        except BaseException:
-            # Interrupted: keep what was logged; "running" without a lock holder reads as interrupted.
-            _close_quietly(sink)
-            raise
-        # Seconds of this attempt: all of run_cell, inside train_fn, and the harness's parts inside train_fn
-        # (log writes and flushes, progress files), so harness time = cell - train + log + progress.
-        timing = {
-            "cell_seconds": time.perf_counter() - cell_start,
-            "train_seconds": train_seconds,
-            "log_seconds": log_seconds_in_train,
-            "progress_seconds": progress.seconds,
-        }
-        runstate.update_state(
-            cell_dir, status="done", finished=runstate.now(), summary=_jsonable(summary), timing=timing
-        )
-        return "done"
+        if not lock.acquire():
+            return LOCKED
+        return _run_locked(cell_dir, train_fn, sink_factory, tensorboard, cell_start)
+    except OSError as exc:
+        if runstate.is_disk_error(exc):
+            raise runstate.DiskFullError(runstate.disk_error_line(exc, cell_dir)) from None
+        raise
     finally:
         lock.release()
+
+
+def _run_locked(
+    cell_dir: Path,
+    train_fn: TrainFn | None,
+    sink_factory: SinkFactory | None,
+    tensorboard: bool,
+    cell_start: float,
+) -> str:
+    # Read the state only with the lock held: another process may have just finished the cell.
+    state = runstate.read_state(cell_dir)
+    if state["status"] in ("done", "failed"):
+        return state["status"]
+    from madpo.config import upgrade_config  # the learning stack loads in the worker, not at import
+
+    mismatch = config_mismatch(cell_dir, state)
+    if mismatch is not None:
+        runstate.update_state(cell_dir, status="failed", finished=runstate.now(), error_tail=mismatch)
+        return "failed"
+    # upgrade_config: a cell written under an older layout of the config tree runs as it was.
+    cfg = upgrade_config(OmegaConf.load(cell_dir / runstate.CONFIG_FILE))
+    OmegaConf.set_readonly(cfg, True)
+    state = runstate.update_state(
+        cell_dir,
+        status="running",
+        attempts=int(state.get("attempts") or 0) + 1,
+        started=runstate.now(),
+        finished=None,
+        error_tail=None,
+        git_commit=runstate.git_commit(),
+        host=socket.gethostname(),
+        pid=os.getpid(),
+    )
+    train = train_fn or _default_train_fn()
+    make_sink = sink_factory or _default_sink_factory()
+    cell_metadata = {
+        key: str(state[key]) for key in ("sweep", "cell_id", "algo", "env", "seed") if key in state
+    }
+    cell_metadata["overrides"] = json.dumps(state.get("overrides", {}), sort_keys=True)
+    log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
+    steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
+    sink = _CellSink(
+        with_tensorboard(log_sink, cell_dir, steps_per_iteration, live=tensorboard), cell_metadata
+    )
+    progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
+    try:
+        train_start = time.perf_counter()
+        summary = train(cfg, cell_dir, sink, progress)
+        train_seconds = time.perf_counter() - train_start
+        log_seconds_in_train = sink.seconds  # the close below is counted in cell - train
+        sink.close()
+    except OSError as exc:
+        _close_quietly(sink)
+        if runstate.is_disk_error(exc):
+            raise  # run_cell says it in one line; the state stays "running": interrupted, resumable
+        _record_failure(cell_dir)
+        return "failed"
+    except Exception:
+        _close_quietly(sink)
+        _record_failure(cell_dir)
+        return "failed"
+    except BaseException:
+        # Interrupted: keep what was logged; "running" without a lock holder reads as interrupted.
+        _close_quietly(sink)
+        raise
+    # Seconds of this attempt: all of run_cell, inside train_fn, and the harness's parts inside train_fn
+    # (log writes and flushes, progress files), so harness time = cell - train + log + progress.
+    timing = {
+        "cell_seconds": time.perf_counter() - cell_start,
+        "train_seconds": train_seconds,
+        "log_seconds": log_seconds_in_train,
+        "progress_seconds": progress.seconds,
+    }
+    runstate.update_state(
+        cell_dir, status="done", finished=runstate.now(), summary=_jsonable(summary), timing=timing
+    )
+    return "done"
+
+
+def _record_failure(cell_dir: Path) -> None:
+    """Mark the cell failed with the tail of the traceback being handled."""
+    tail = error_tail(traceback.format_exc())
+    runstate.update_state(cell_dir, status="failed", finished=runstate.now(), error_tail=tail)
+
+
+def config_mismatch(cell_dir: Path, state: dict[str, Any]) -> str | None:
+    """None when the cell's config.yaml is the config its id names, else one line saying why not.
+
+    The id's hash is of the resolved config's YAML (runstate.cell_id); a config written under an older
+    layout of the config tree counts when madpo.config.upgrade_config makes it the id's config. An id
+    without a hash (not made by runstate.cell_id) is not checked.
+    """
+    from madpo.config import to_yaml, upgrade_config
+
+    cell_id = str(state.get("cell_id") or cell_dir.name)
+    _, _, digest = cell_id.rpartition("_")
+    if len(digest) != runstate.ID_HASH_CHARS or any(c not in "0123456789abcdef" for c in digest):
+        return None
+    path = cell_dir / runstate.CONFIG_FILE
+    version = state.get("madpo_version")
+    try:
+        text = path.read_text()
+        if runstate.config_digest(text, version) == digest:
+            return None
+        upgraded = to_yaml(upgrade_config(OmegaConf.create(text)))
+    except FileNotFoundError:
+        return f"{path}: missing; the cell cannot run without the config its id names"
+    except Exception as exc:  # noqa: BLE001 -- any parse error is the same refusal
+        reason = " ".join(str(exc).split())[:160]
+        return f"{path}: cannot be read as a config ({reason}); refusing to run the cell"
+    if runstate.config_digest(upgraded, version) == digest:
+        return None
+    return (
+        f"{path}: does not match the config hash in the cell id {cell_id} (edited by hand?); refusing to "
+        "run it: restore it, or delete the cell directory so the sweep creates it again"
+    )
 
 
 def _close_quietly(sink: _CellSink) -> None:

@@ -14,7 +14,16 @@ finished results.
 
 Locks: the lock is an flock held by the process that runs the cell, so the OS releases it when
 that process dies, however it dies. A state of "running" with no lock held means the run was
-interrupted and resumes from its checkpoint.
+interrupted and resumes from its checkpoint. Every writer of a cell's files (a sweep's worker,
+`madpo train --run-dir`, a sweep preparing or marking its cells) holds it; the lock file names the
+holder's pid and host.
+
+Links: a cell directory that is a symbolic link is refused, the lock is opened with O_NOFOLLOW, and
+every file is written to a temporary file with a unique name created with O_EXCL and then renamed
+into place, so no write goes through a link planted in a cell directory.
+
+A full disk: DISK_ERRORS (ENOSPC, EDQUOT, EROFS) end a write with an OSError naming the file, and the
+temporary file is removed; `disk_error_line` is its one line.
 """
 
 from __future__ import annotations
@@ -25,6 +34,9 @@ import fcntl
 import functools
 import json
 import os
+import secrets
+import socket
+import stat
 import subprocess
 import time
 from collections.abc import Iterable, Iterator
@@ -50,8 +62,88 @@ LOG_FILE = "run.mcap"
 ID_HASH_CHARS = 12
 
 
+# Errors of a full or read-only file system: a run (or a sweep) that meets one stops with one line.
+DISK_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+
+# How long CellLock.acquire keeps trying while another open file description holds the lock: a probe
+# (is_locked) holds it for microseconds, a running cell for as long as it runs.
+ACQUIRE_RETRY_SECONDS = 0.2
+
+
 class RunStateError(RuntimeError):
     """A damaged or missing state record; the message is one line naming the file."""
+
+
+class CellLockedError(RunStateError):
+    """Another live process holds a run directory's lock; the message names its pid and host."""
+
+
+class DiskFullError(RunStateError):
+    """A run or a sweep stopped on a full (or read-only) file system; the message is one line."""
+
+
+def is_disk_error(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in DISK_ERRORS
+
+
+def disk_error_line(exc: OSError, where: Path | str | None = None) -> str:
+    """`<path>: <reason>` for a write refused by the file system, on one line."""
+    path = exc.filename or where or "?"
+    return f"{path}: {exc.strerror or exc}"
+
+
+def with_filename(exc: OSError, path: Path | str) -> OSError:
+    """`exc` with `path` as its filename when it has none (a write on an open file names nothing)."""
+    if exc.filename is not None or exc.errno is None:
+        return exc
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
+
+
+def refuse_linked_dir(directory: Path) -> None:
+    """Raise RunStateError when `directory` is a symbolic link (its run would be written elsewhere)."""
+    try:
+        mode = os.lstat(directory).st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(mode):
+        raise RunStateError(
+            f"{directory}: is a symbolic link; a run directory must be a real directory (refusing to "
+            "write through it)"
+        )
+
+
+def create_temp(path: Path) -> tuple[int, Path]:
+    """A new file `.<name>.<pid>.<random>.tmp` beside `path`, created with O_EXCL and O_NOFOLLOW."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            return os.open(tmp, flags, 0o666), tmp  # the umask applies, as for open(path, "w")
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise with_filename(exc, path) from None
+    raise FileExistsError(errno.EEXIST, "no unique temporary name", str(path))
+
+
+@contextlib.contextmanager
+def temp_file_for(path: Path, mode: str = "wb") -> Iterator[tuple[Any, Path]]:
+    """Open a new temporary file beside `path` (unique name, O_EXCL, never through a link).
+
+    Yields (file, temp path). The caller writes and renames it into place inside the block; when the
+    block raises, the temporary file is removed and an OSError is re-raised naming `path`.
+    """
+    path = Path(path)
+    fd, tmp = create_temp(path)
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f, tmp
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError):
+            raise with_filename(exc, path) from None
+        raise
 
 
 def code_version() -> str:
@@ -85,10 +177,15 @@ def git_commit() -> str | None:
 
 def cell_id(algo: str, env: str, seed: int, config_yaml: str) -> str:
     """`<algo>_<env>_s<seed>_<hash>`: readable, and the hash pins the whole resolved config."""
+    return f"{algo}_{env}_s{seed}_{config_digest(config_yaml)}"
+
+
+def config_digest(config_yaml: str, version: str | None = None) -> str:
+    """The hash part of a cell id: of the config's YAML and the code version (today's by default)."""
     import hashlib  # loads OpenSSL: here, not in every `madpo status` and `ls`
 
-    digest = hashlib.sha256(f"madpo {code_version()}\n{config_yaml}".encode()).hexdigest()
-    return f"{algo}_{env}_s{seed}_{digest[:ID_HASH_CHARS]}"
+    version = code_version() if version is None else version
+    return hashlib.sha256(f"madpo {version}\n{config_yaml}".encode()).hexdigest()[:ID_HASH_CHARS]
 
 
 def now() -> str:
@@ -101,23 +198,21 @@ def write_json_atomic(path: Path, data: dict[str, Any], durable: bool = True) ->
     Readers see the old or the new file, never half of one. `durable` fsyncs first, so the new content
     also survives a power loss; progress files, rewritten every iteration and only advisory, skip it.
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-        f.write("\n")
-        if durable:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    text = json.dumps(data, indent=1, sort_keys=True) + "\n"
+    _write_atomic(Path(path), text, durable)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
+    _write_atomic(Path(path), text, durable=True)
+
+
+def _write_atomic(path: Path, text: str, durable: bool) -> None:
+    with temp_file_for(path, "w") as (f, tmp):
         f.write(text)
         f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+        if durable:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
 
 
 def read_state(cell_dir: Path) -> dict[str, Any]:
@@ -130,7 +225,32 @@ def read_state(cell_dir: Path) -> dict[str, Any]:
         raise RunStateError(f"{path}: unreadable state record ({' '.join(str(exc).split())})") from None
     if not isinstance(state, dict) or state.get("status") not in STATUSES:
         raise RunStateError(f"{path}: status must be one of {', '.join(STATUSES)}")
+    for key, kind in _STATE_FIELDS.items():
+        value = state.get(key)
+        if value is not None and not _is_kind(value, kind):
+            shown = repr(value)
+            shown = shown if len(shown) <= 40 else shown[:37] + "..."
+            raise RunStateError(f"{path}: {key} must be {_KIND_NAMES[kind]}, got {shown}")
     return state
+
+
+# Fields of a state record that the harness computes with, and what each must hold when present.
+_STATE_FIELDS = {
+    "attempts": "count",
+    "seed": "int",
+    "total_steps": "count",
+    "cell_id": "str",
+    "error_tail": "str",
+}
+_KIND_NAMES = {"count": "an integer >= 0", "int": "an integer", "str": "a string"}
+
+
+def _is_kind(value: Any, kind: str) -> bool:
+    if kind == "str":
+        return isinstance(value, str)
+    if isinstance(value, bool) or not isinstance(value, int):
+        return False
+    return kind == "int" or value >= 0
 
 
 def write_state(cell_dir: Path, state: dict[str, Any]) -> None:
@@ -181,32 +301,51 @@ class CellLock:
     """An exclusive, non-blocking fcntl.flock on <cell_dir>/lock, released when the holder exits or dies.
 
     flock locks belong to an open file description, so a second CellLock on the same cell conflicts even
-    inside one process (the in-process executor and the tests rely on that).
+    inside one process (the in-process executor and the tests rely on that). The lock file is opened with
+    O_NOFOLLOW and the cell directory must not be a link (RunStateError otherwise): nothing is written
+    through a link.
     """
 
     def __init__(self, cell_dir: Path) -> None:
-        self.path = cell_dir / LOCK_FILE
+        self.cell_dir = Path(cell_dir)
+        self.path = self.cell_dir / LOCK_FILE
         self._fd: int | None = None
 
     def acquire(self, record_pid: bool = True) -> bool:
-        """Take the lock if no one holds it; return whether this object now holds it."""
+        """Take the lock if no one holds it; return whether this object now holds it.
+
+        A conflict is tried again for ACQUIRE_RETRY_SECONDS, so a probe of `is_locked` that holds the
+        lock for an instant never makes an acquire fail.
+        """
         if self._fd is not None:
             return True
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        refuse_linked_dir(self.cell_dir)
         try:
-            got = _try_flock(fd)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise RunStateError(
+                    f"{self.path}: is a symbolic link; refusing to write through it (remove it)"
+                ) from None
+            raise
+        try:
+            got = _flock_with_retries(fd)
+            if got and record_pid:
+                # The holder's pid and host, for people and error messages; the lock itself is the flock.
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
         except OSError:
             os.close(fd)
             raise
         if not got:
             os.close(fd)
             return False
-        if record_pid:
-            # The holder's pid, for people reading the directory; the lock itself is the flock.
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
         self._fd = fd
         return True
+
+    def holder(self) -> str:
+        """Who holds the lock, as its file says: "pid 123 on host h" (or what is known of it)."""
+        return lock_holder(self.cell_dir)
 
     def release(self) -> None:
         if self._fd is not None:
@@ -225,10 +364,40 @@ class CellLock:
         self.release()
 
 
-def _try_flock(fd: int) -> bool:
-    """Take an exclusive non-blocking flock on `fd`; False when another open file description holds one."""
+def lock_holder(cell_dir: Path) -> str:
+    """The holder recorded in a cell's lock file: "pid 123 on host h", or "an unknown process"."""
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fd = os.open(Path(cell_dir) / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return "an unknown process"
+    try:
+        words = os.read(fd, 512).decode(errors="replace").split()
+    except OSError:
+        words = []
+    finally:
+        os.close(fd)
+    if not words or not words[0].isdigit():
+        return "an unknown process"
+    host = f" on host {words[1][:64]}" if len(words) > 1 else ""
+    return f"pid {words[0]}{host}"
+
+
+def _flock_with_retries(fd: int) -> bool:
+    deadline = time.monotonic() + ACQUIRE_RETRY_SECONDS
+    pause = 0.001
+    while True:
+        if _try_flock(fd):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(pause)
+        pause = min(pause * 2, 0.05)
+
+
+def _try_flock(fd: int, shared: bool = False) -> bool:
+    """Take a non-blocking flock on `fd`; False when another open file description holds a conflicting one."""
+    try:
+        fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
     except OSError as exc:
         if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
             return False
@@ -239,15 +408,16 @@ def _try_flock(fd: int) -> bool:
 def is_locked(cell_dir: Path) -> bool:
     """Whether some live process (this one included) holds the cell's lock.
 
-    Probes through a read-only descriptor and never creates the lock file, so status and ls work on
-    results they may only read.
+    Probes with a shared lock through a read-only descriptor and never creates the lock file, so status
+    and ls work on results they may only read, and probes do not conflict with each other (an acquire
+    retries past one).
     """
     try:
-        fd = os.open(cell_dir / LOCK_FILE, os.O_RDONLY)
-    except FileNotFoundError:
-        return False
+        fd = os.open(cell_dir / LOCK_FILE, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return False  # no lock file, or a link in its place: no process runs the cell through it
     try:
-        if not _try_flock(fd):  # flock does not need write access
+        if not _try_flock(fd, shared=True):  # flock does not need write access
             return True
         fcntl.flock(fd, fcntl.LOCK_UN)
         return False

@@ -9,9 +9,12 @@ weights-only unpickler does not take NumPy objects.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import io
 import os
+import secrets
 from pathlib import Path
 from typing import Any
 
@@ -51,22 +54,55 @@ def from_plain(value: Any) -> Any:
 
 
 def save(path: Path, payload: dict[str, Any]) -> None:
-    """Write `payload` atomically: a kill leaves either the previous checkpoint or this one, whole."""
+    """Write `payload` atomically: a kill leaves either the previous checkpoint or this one, whole.
+
+    The bytes go to a new temporary file beside `path` (a unique name, created with O_EXCL and
+    O_NOFOLLOW, so a link planted there is never written through) that is then renamed over `path`; a
+    directory that is a link is refused. When a write fails (a full disk), the temporary file is
+    removed, the previous checkpoint is kept, and the OSError names `path`.
+    """
+    path = Path(path)
     body = io.BytesIO()
     torch.save(to_plain(payload), body)
     data = body.getvalue()
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(MAGIC + hashlib.sha256(data).hexdigest().encode() + b"\n")
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    if path.parent.is_symlink():
+        raise OSError(
+            errno.ELOOP, "its directory is a symbolic link; refusing to write through it", str(path)
+        )
+    tmp = _create_temp(path)
+    try:
+        with open(tmp, "r+b") as f:
+            f.write(MAGIC + hashlib.sha256(data).hexdigest().encode() + b"\n")
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        raise
     fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(fd)  # the rename itself survives a crash
     finally:
         os.close(fd)
+
+
+def _create_temp(path: Path) -> Path:
+    """A new empty file `.<name>.<pid>.<random>.tmp` beside `path`, created with O_EXCL and O_NOFOLLOW."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    for _ in range(100):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        return tmp
+    raise FileExistsError(errno.EEXIST, "no unique temporary name", str(path))
 
 
 def load(path: Path) -> dict[str, Any]:

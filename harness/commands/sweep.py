@@ -46,7 +46,8 @@ def sweep_command(
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
     from harness.executors import EXECUTORS, ExecutorError, make_executor
-    from harness.progress import LiveView, format_duration, read_snapshot, summary_line
+    from harness.progress import LiveView, format_duration, read_snapshot, summary_line, sweep_outcome
+    from harness.runstate import RunStateError
 
     if executor not in EXECUTORS:
         fail(f"--executor {executor!r}: unknown executor; valid executors: {', '.join(EXECUTORS)}")
@@ -68,7 +69,7 @@ def sweep_command(
         fail(f"--detach: the {executor!r} executor runs cells in this process's workers; it cannot detach")
     try:
         plans = sweeps.prepare(spec, cells, results_dir, rerun_failed)
-    except sweeps.SweepError as exc:
+    except (sweeps.SweepError, RunStateError) as exc:  # RunStateError: a linked cell directory or lock
         fail(str(exc))
     except OSError as exc:
         fail_unwritable(exc, root, "--results-dir")
@@ -111,28 +112,15 @@ def sweep_command(
         raise typer.Exit(130) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
-    snapshot = read_snapshot(root)
-    failed = [row for row in snapshot.rows if row.status == "failed"]
-    done = sum(row.status == "done" for row in snapshot.rows)
     report = f"madpo report {spec.name}" + (
         "" if results_dir == Path("results") else f" --results-dir {results_dir}"
     )
-    console.print(
-        f"sweep {spec.name} finished in {format_duration(time.monotonic() - started)}: {done} of "
-        f"{len(snapshot.rows)} cells done, {len(failed)} failed; report: {report}",
-        markup=False,
-        highlight=False,
-        soft_wrap=True,
-    )
-    if failed:
-        console.print(
-            f"{len(failed)} cells failed (errors in their state.json); "
-            "run again with --rerun-failed to retry them",
-            markup=False,
-            highlight=False,
-            soft_wrap=True,
-        )
-        raise typer.Exit(1)
+    # Exit 0 only when every cell is done; otherwise count what is not, with the reasons.
+    lines, code = sweep_outcome(read_snapshot(root), format_duration(time.monotonic() - started), report)
+    for line in lines:
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
+    if code:
+        raise typer.Exit(code)
 
 
 def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> None:

@@ -190,11 +190,16 @@ class InProcessExecutor(Executor):
         on_tick: Callable[[], None] | None = None,
         tick_seconds: float = 1.0,
     ) -> dict[str, str]:
+        from harness.runstate import RunStateError
+
         for job in jobs:
             if on_tick is not None:
                 on_tick()
             if isinstance(job, _InProcessJob):
-                job.run()
+                try:
+                    job.run()
+                except RunStateError as exc:  # a full disk, a linked cell directory: one line
+                    raise ExecutorError(str(exc)) from None
         return super().wait(jobs, on_tick, tick_seconds)
 
 

@@ -10,11 +10,18 @@ Stopping: `shutdown()` (Ctrl-C in the sweep command) sends SIGTERM to the worker
 into SystemExit, the runner keeps the cell's checkpoint and log and leaves its state "running", which
 reads as interrupted once the worker's lock is gone, so the next sweep resumes it. Workers ignore
 SIGINT so that a Ctrl-C reaching the whole process group is handled in one place, here.
+
+A worker that answers "interrupted" (someone sent it SIGTERM) is on its way out: it gets no new cell,
+and a cell handed to a worker that ends before starting it goes back to the queue. Workers die with
+the sweep process (a parent-death signal on Linux, and EOF on their socket elsewhere), leaving their
+cells resumable. A full disk, in a run or in the sweep's own state writes, stops the sweep with one
+line (`wait()` raises ExecutorError); the dispatcher never leaves `wait()` waiting for a job it lost.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import importlib
 import multiprocessing.connection
 import os
@@ -46,6 +53,10 @@ from harness.executors import (
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 STOP_GRACE_SECONDS = 60.0  # how long a worker gets to leave its cell resumable before SIGKILL
 TENSORBOARD_ARG = "tensorboard"  # a worker's last argument: its cells write TensorBoard events too ("": not)
+PARENT_ENV = "MADPO_WORKER_PARENT"  # the sweep process's pid, for a worker to notice it is gone
+MAX_HANDOFFS = 3  # how often a cell goes back to the queue when its worker ends before starting it
+DISK_FULL = "disk-full"  # a worker's answer when its cell stopped on a full or read-only file system
+PR_SET_PDEATHSIG = 1
 
 
 def _stop_on_sigterm(signum: int, frame: object) -> None:
@@ -72,10 +83,31 @@ def resolve_function(ref: str) -> Any:
     return target
 
 
+def _die_with_parent() -> None:
+    """Ask for SIGTERM when the sweep process dies (Linux), and exit now if it is already gone."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    parent = os.environ.get(PARENT_ENV, "")
+    if parent.isdigit() and os.getppid() != int(parent):
+        raise SystemExit(0)  # the sweep died before the signal was asked for
+
+
+def _answer(conn: multiprocessing.connection.Connection, message: tuple) -> bool:
+    """Send an answer to the sweep process; False when it is gone (then the worker just ends)."""
+    try:
+        conn.send(message)
+    except OSError:
+        return False
+    return True
+
+
 def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool) -> None:
     """A worker process: receive cell dirs, run each, answer (cell_dir, result, error)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)
+    _die_with_parent()
     conn = multiprocessing.connection.Connection(fd)
     train_fn, sink_factory = resolve_function(train_ref), resolve_function(sink_ref)
     if "torch" in sys.modules:  # else OMP_NUM_THREADS=1 sets torch's threads when it is imported
@@ -88,14 +120,22 @@ def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool) -> N
         if cell_dir is None:
             return
         try:
-            result = runner.run_cell(Path(cell_dir), train_fn, sink_factory, tensorboard)
-            conn.send((cell_dir, result, None))
+            answer = (cell_dir, runner.run_cell(Path(cell_dir), train_fn, sink_factory, tensorboard), None)
         except SystemExit:
-            conn.send((cell_dir, "interrupted", None))
+            _answer(conn, (cell_dir, "interrupted", None))
             return
+        except runner.runstate.DiskFullError as exc:
+            answer = (cell_dir, DISK_FULL, str(exc))
+        except runner.runstate.RunStateError as exc:
+            answer = (cell_dir, "failed", str(exc))  # a damaged state record, a linked directory: one line
         except Exception:
             # run_cell records failures of the run itself; this is a failure around it (e.g. bad state file).
-            conn.send((cell_dir, "failed", runner.error_tail(traceback.format_exc())))
+            answer = (cell_dir, "failed", runner.error_tail(traceback.format_exc()))
+        try:
+            if not _answer(conn, answer):
+                return  # the sweep process is gone; the cell's state says what happened
+        except SystemExit:
+            return
 
 
 class _LocalJob(CellJob):
@@ -106,6 +146,7 @@ class _LocalJob(CellJob):
         self.error: str | None = None  # a failure outside run_cell, e.g. the worker died
         self._finished = threading.Event()
         self.cancel_requested = False
+        self.handoffs = 0  # times it went back to the queue unstarted (its worker ended first)
 
     @property
     def state(self) -> str:
@@ -131,6 +172,7 @@ class _Worker:
         self.process = process
         self.conn = conn
         self.job: _LocalJob | None = None
+        self.retiring = False  # it answered "interrupted" and is exiting: no new cell
 
 
 class LocalExecutor(Executor):
@@ -222,6 +264,7 @@ class LocalExecutor(Executor):
         # module): thread caps are in its environment before anything there imports torch.
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ, **SINGLE_THREAD_ENV)
+        env[PARENT_ENV] = str(os.getpid())
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         process = subprocess.Popen(
             [
@@ -252,8 +295,10 @@ class LocalExecutor(Executor):
         return None
 
     def _assign(self) -> None:
+        if self.crash is not None:
+            return  # the sweep is stopping (a full disk): start nothing more
         for worker in self._pool:
-            if worker.job is None:
+            if worker.job is None and not worker.retiring and worker.process.poll() is None:
                 job = self._next_job()
                 if job is None:
                     return
@@ -269,7 +314,55 @@ class LocalExecutor(Executor):
     def _send(self, worker: _Worker, job: _LocalJob) -> None:
         worker.job = job
         job._state = RUNNING
-        worker.conn.send(str(job.cell_dir))
+        try:
+            worker.conn.send(str(job.cell_dir))
+        except OSError:
+            worker.retiring = True  # it is gone; _collect reaps it and puts the cell back
+
+    def _put_back(self, job: _LocalJob) -> None:
+        job._state = PENDING
+        job.handoffs += 1
+        with self._lock:
+            self._queue.appendleft(job)
+
+    def _cell_status(self, job: _LocalJob) -> str | None:
+        try:
+            return runner.runstate.read_state(job.cell_dir)["status"]
+        except runner.runstate.RunStateError:
+            return None
+
+    def _stop_sweep(self, line: str) -> None:
+        """End the sweep with one line: wait() raises it, shutdown() leaves the other cells resumable."""
+        if self.crash is None:
+            self.crash = (
+                f"{line}; the sweep stopped (every unfinished cell is resumable: free space and run it again)"
+            )
+
+    def _mark_lost(self, job: _LocalJob, reason: str) -> bool:
+        """runner.mark_lost, where a state that cannot be written ends the sweep in one line."""
+        try:
+            return runner.mark_lost(job.cell_dir, reason)
+        except runner.runstate.RunStateError:
+            return False  # a damaged record or a linked directory: the cell's own line says it
+        except OSError as exc:
+            self._stop_sweep(runner.runstate.disk_error_line(exc, job.cell_dir))
+            return False
+
+    def _settle(self, job: _LocalJob, result: str, error: str | None) -> None:
+        """Finish a job with its worker's answer."""
+        if result == DISK_FULL:
+            self._stop_sweep(error or f"{job.cell_dir}: the file system is full")
+            job._finish(INTERRUPTED, "interrupted", error)
+            return
+        if result == "interrupted":
+            if self._cell_status(job) == "pending" and not self._stopping.is_set():
+                self._put_back(job)  # stopped before the cell started: another worker takes it
+            else:
+                job._finish(INTERRUPTED, "interrupted")
+            return
+        if error is not None:
+            self._mark_lost(job, error)
+        job._finish(FINISHED, result, error)
 
     def _dispatch(self) -> None:
         try:
@@ -294,21 +387,19 @@ class LocalExecutor(Executor):
 
     def _take_answers(self, worker: _Worker) -> bool:
         """Read every answer the worker has sent; return False when its socket reached EOF (it died)."""
-        try:
-            while worker.conn.poll():
+        while True:
+            try:
+                if not worker.conn.poll():
+                    return True
                 cell_dir, result, error = worker.conn.recv()
-                job, worker.job = worker.job, None
-                if job is None or str(job.cell_dir) != cell_dir:
-                    continue
-                if result == "interrupted":
-                    job._finish(INTERRUPTED, "interrupted")
-                    continue
-                if error is not None:
-                    runner.mark_lost(job.cell_dir, error)
-                job._finish(FINISHED, result, error)
-        except (EOFError, OSError):
-            return False
-        return True
+            except (EOFError, OSError):
+                return False
+            job, worker.job = worker.job, None
+            if result == "interrupted":
+                worker.retiring = True  # it was sent SIGTERM and is exiting
+            if job is None or str(job.cell_dir) != cell_dir:
+                continue
+            self._settle(job, result, error)
 
     def _reap(self, worker: _Worker) -> int:
         try:
@@ -327,13 +418,21 @@ class LocalExecutor(Executor):
         job, worker.job = worker.job, None
         if job is None:
             return
-        if self._stopping.is_set():
+        if self._stopping.is_set() or self.crash is not None:
             job._finish(INTERRUPTED, "interrupted")
             return
         how = f"signal {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
         reason = f"worker process {worker.process.pid} died ({how}) while running this cell"
-        runner.mark_lost(job.cell_dir, reason)
-        job._finish(FINISHED, "failed", reason)
+        if self._mark_lost(job, reason):
+            job._finish(FINISHED, "failed", reason)
+            return
+        status = self._cell_status(job)
+        if status == "pending" and job.handoffs < MAX_HANDOFFS:
+            self._put_back(job)  # it never started: a fresh worker takes it
+        elif status in ("done", "failed"):
+            job._finish(FINISHED, status)  # it ended before the worker could say so
+        else:
+            job._finish(FINISHED, "failed", reason)
 
     def _stop_workers(self) -> None:
         """Stop every worker: idle ones get None, busy ones SIGTERM (their cell stays resumable)."""
