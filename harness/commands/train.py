@@ -6,7 +6,9 @@
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +44,28 @@ def _write_config(run_dir: Path, cfg: Any) -> None:
     runstate.write_text_atomic(path, to_yaml(cfg))  # a unique temporary name: never through a link
 
 
+_HELD_LOCKS: list[Any] = []  # the run directory locks `train` holds while it runs
+
+
+def _releasing_locks(command: Callable[..., None]) -> Callable[..., None]:
+    """Release the run directory's lock however the command ends (in-process callers reuse the dir)."""
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> None:
+        try:
+            command(*args, **kwargs)
+        finally:
+            while _HELD_LOCKS:
+                _HELD_LOCKS.pop().release()
+
+    return run
+
+
 def _lock_run_dir(run_dir: Path) -> None:
     """Hold the run directory's lock (the one a sweep's cell takes) until the command ends.
 
     A second writer exits 2 naming the holder; a run directory that is a symbolic link is refused.
     """
-    import click
-
     from harness import runstate
 
     lock = runstate.CellLock(run_dir)
@@ -65,9 +82,10 @@ def _lock_run_dir(run_dir: Path) -> None:
             f"{run_dir}: another process is writing this run ({lock.holder()}); wait for it to end or "
             "use another --run-dir"
         )
-    click.get_current_context().call_on_close(lock.release)
+    _HELD_LOCKS.append(lock)  # released when the command returns or exits (_releasing_locks)
 
 
+@_releasing_locks
 def train(
     overrides: list[str] = typer.Argument(  # noqa: B008 -- typer's declaration style
         None,
