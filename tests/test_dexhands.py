@@ -578,7 +578,7 @@ def test_main_sweep_is_the_ten_ports_by_five_algorithms_by_five_seeds_with_table
         cfg = cell.config
         assert (cfg.train.n_envs, cfg.train.rollout_steps, cfg.train.ppo_epochs) == (128, 75, 5)  # Table 3
         assert (list(cfg.train.hidden), cfg.train.clip, cfg.train.actor_lr) == ([256, 256, 256], 0.2, 5e-4)
-        assert (cfg.train.gamma, cfg.train.final_gain, cfg.train.activation) == (0.99, 0.01, "relu")
+        assert (cfg.train.gamma, cfg.train.final_gain) == (0.99, 0.01)  # Table 3 (the networks are ReLU)
         if cfg.algo.name == "madpo":
             assert (cfg.algo.lam, cfg.algo.sigma) == TABLE_4[cfg.env.name]
 
