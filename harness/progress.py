@@ -316,6 +316,7 @@ class SweepListing:
     cells: int
     counts: dict[str, int]
     updated: float | None  # newest state change, epoch seconds
+    damaged: int = 0  # cells whose state record cannot be read (counted in `cells`)
 
 
 def list_sweeps(results_dir: Path) -> list[SweepListing]:
@@ -336,9 +337,10 @@ def list_sweeps(results_dir: Path) -> list[SweepListing]:
             SweepListing(
                 name=path.name,
                 path=path,
-                cells=len(snapshot.rows),
+                cells=len(snapshot.rows) + len(snapshot.damaged),
                 counts={s: snapshot.count(s) for s in STATUS_ORDER},
                 updated=max(mtimes) if mtimes else None,
+                damaged=len(snapshot.damaged),
             )
         )
     return listings

@@ -14,10 +14,13 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from harness.report import EXPORT_FORMATS
 from harness.report.context import (
@@ -87,12 +90,14 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
     sweeps = sorted({r.sweep for r in data.runs}) or options.sweeps
     name = options.name or "+".join(sweeps)
     target = Path(options.reports_dir) / name
+    previous = _exit_on_sigterm()  # so that a SIGTERM, too, removes the hidden work directory below
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=target.parent))
         # mkdtemp makes it 0700; a report is for colleagues, so give it the mode mkdir would
         os.chmod(work, 0o777 & ~_umask())
     except OSError as exc:
+        _restore_sigterm(previous)
         raise ReportError(
             f"{exc.filename or target.parent}: cannot write the report ({exc.strerror}); "
             "choose a writable --reports-dir"
@@ -132,9 +137,29 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
             work.rename(target)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
+        if target.with_name(f".{name}.old").exists() and not target.exists():
+            target.with_name(f".{name}.old").rename(target)  # stopped between the two renames
         raise
+    finally:
+        _restore_sigterm(previous)
     result.directory = target
     return result
+
+
+def _exit_on_sigterm() -> Any:
+    """Turn SIGTERM into SystemExit while a report is built (main thread only); the previous handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_exit)
+
+
+def _raise_exit(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def _restore_sigterm(previous: Any) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _umask() -> int:
