@@ -24,13 +24,14 @@ _NOT_SCALARS = {"iteration", STEP_FIELD}
 
 
 def scalars(topic: str, record: dict[str, Any]) -> dict[str, float]:
-    """The record's finite numbers as TensorBoard tags (booleans and non-numbers left out)."""
+    """The record's finite numbers as TensorBoard tags "<topic>/<field>" (booleans and non-numbers left out);
+    a field already named under its topic ("eval/return" of an eval record) keeps its name."""
     out = {}
     for key, value in record.items():
         if key in _NOT_SCALARS or isinstance(value, bool) or not isinstance(value, int | float):
             continue
         if math.isfinite(value):
-            out[f"{topic}/{key}"] = float(value)
+            out[key if key.startswith(f"{topic}/") else f"{topic}/{key}"] = float(value)
     return out
 
 
