@@ -32,6 +32,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
+from harness.csvlog import with_csv
 from harness.tensorboard import with_tensorboard
 from madpo.sink import MetricSink
 
@@ -203,7 +204,8 @@ def _run_locked(
     log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
     steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
     sink = _CellSink(
-        with_tensorboard(log_sink, cell_dir, steps_per_iteration, live=tensorboard), cell_metadata
+        with_tensorboard(with_csv(log_sink, cell_dir), cell_dir, steps_per_iteration, live=tensorboard),
+        cell_metadata,
     )
     progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
     try:

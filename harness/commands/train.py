@@ -101,6 +101,11 @@ def train(
     tensorboard: bool = typer.Option(  # noqa: B008
         False, "--tensorboard", help="Also write TensorBoard events to RUN_DIR/tensorboard/ as the run goes"
     ),
+    wandb: bool = typer.Option(  # noqa: B008
+        False,
+        "--wandb",
+        help="Also log to Weights & Biases (offline, for `wandb sync`, when it cannot be reached)",
+    ),
     multirun: bool = typer.Option(  # noqa: B008
         False,
         "-m",
@@ -137,7 +142,9 @@ def train(
     # The learning code (torch, MuJoCo, Hydra) loads here, not when the command line starts.
     from harness import runstate
     from harness import tensorboard as tb
+    from harness.csvlog import with_csv
     from harness.runlog import McapSink
+    from harness.wandb_log import WandbUnavailable, with_wandb
     from madpo import metrics as M
     from madpo.config import ConfigError, compose_config, to_yaml
     from madpo.train import TrainingError, train_run
@@ -154,11 +161,14 @@ def train(
     try:
         _write_config(run_dir, cfg)
         sink = tb.with_tensorboard(
-            McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds),
+            with_csv(McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds), run_dir),
             run_dir,
             int(cfg.train.n_envs) * int(cfg.train.rollout_steps),
             live=tensorboard,
         )
+        sink = with_wandb(sink, run_dir, live=wandb)
+    except WandbUnavailable as exc:
+        fail(str(exc))
     except OSError as exc:
         fail_unwritable(exc, run_dir, "--run-dir")
     label = f"{cfg.algo.name} {cfg.env.name} s{cfg.seed}"
