@@ -46,6 +46,8 @@ nav:
       - Running on Slurm: guides/slurm.md
       - Adding an algorithm: guides/new_algorithm.md
       - Adding a scenario: guides/new_scenario.md
+      - Your own environment (PettingZoo): guides/pettingzoo.md
+      - Logs (CSV, TensorBoard, W&B): guides/logging.md
   - Reference:
       - Command line: reference/cli.md
       - Configuration: reference/config.md
