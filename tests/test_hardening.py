@@ -384,6 +384,24 @@ def test_the_lock_probe_never_makes_an_acquire_fail(tmp_path: Path) -> None:
     assert refused == 0
 
 
+def test_an_acquire_waits_out_a_probe_and_probes_do_not_conflict(tmp_path: Path) -> None:
+    import fcntl
+
+    cell_dir = tmp_path / "cell"
+    cell_dir.mkdir()
+    (cell_dir / runstate.LOCK_FILE).write_text("")
+    fd = os.open(cell_dir / runstate.LOCK_FILE, os.O_RDONLY)  # a probe, caught holding its lock
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        assert not runstate.is_locked(cell_dir)  # a second probe meanwhile: not locked
+        threading.Timer(0.05, fcntl.flock, (fd, fcntl.LOCK_UN)).start()  # the probe lets go
+        lock = runstate.CellLock(cell_dir)
+        assert lock.acquire()  # the acquire waited it out
+        lock.release()
+    finally:
+        os.close(fd)
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
