@@ -6,7 +6,7 @@ EXECUTOR ?= local
 WORKERS ?= 2
 
 .DEFAULT_GOAL := help
-.PHONY: help install run test docs lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup profile-train reproduce-fig4 slurm-up slurm-down clean
+.PHONY: help install run test docs lint format bench-env bench-train bench-sweep bench-report bench-runlog bench-divergence bench-released-subset bench-startup bench-video profile-train reproduce-fig4 slurm-up slurm-down clean
 
 help:  ## List the targets
 	@grep -E '^[a-zA-Z0-9_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  %-16s %s\n", $$1, $$2}'
@@ -52,6 +52,9 @@ bench-runlog: install  ## Run-log write/read throughput, read_run beside mcap's 
 
 bench-startup: install  ## Start-up of madpo --help, --version, status, ls, envs (goal <= 0.3 s each) beside python -c pass
 	$(VENV)/bin/python benchmarks/bench_startup.py
+
+bench-video: install  ## madpo eval --video frames/s at its default size: the original render settings beside today's (ratio)
+	$(VENV)/bin/python benchmarks/bench_video.py
 
 bench-env: install  ## Env steps/s: raw mj_step, gymnasium-robotics parallel_env, madpo vector env (results/bench/env.json)
 	$(VENV)/bin/python benchmarks/bench_env.py

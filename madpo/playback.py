@@ -9,11 +9,13 @@ chosen before MuJoCo is imported: MUJOCO_GL=egl (or osmesa) on a machine without
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from madpo import checkpoint, plugins
@@ -25,6 +27,28 @@ from madpo.run_files import CHECKPOINT_FILE, CONFIG_FILE
 from madpo.train import env_spec
 
 VIDEO_SIZE = (480, 640)  # height, width
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """How a video is rendered and encoded. Offscreen MuJoCo here is Mesa's software rasteriser, where a
+    frame's cost is mostly the shadow map (shadow_size squared pixels, drawn every frame) and the
+    multisampled scene; libx264 encodes in an ffmpeg process beside it, on the same cores."""
+
+    shadow_size: int | None = 1024  # the shadow map's side; None: the model's (4096 for the robots)
+    multisamples: int | None = (
+        0  # the offscreen buffer's samples per pixel (0: no anti-aliasing); None: the model's (4)
+    )
+    reflection: bool = True  # the floor's mirror image of the robot (a second pass over the scene)
+    x264_preset: str | None = "veryfast"  # libx264's speed preset; None: ffmpeg's default (medium)
+    single_thread_torch: bool = True  # play with cfg.torch_threads, as the trainer does, not every core
+
+
+FAST = RenderSettings()
+# Before the settings: the model's 4096 shadow map and 4 samples per pixel, x264's medium preset, torch
+# on every core. FAST draws the same scene from the same camera with edges not anti-aliased and shadow
+# edges from a 1024 map: 3-4x the frames per second on two busy cores (benchmarks/bench_video.py).
+ORIGINAL = RenderSettings(shadow_size=None, multisamples=None, x264_preset=None, single_thread_torch=False)
 
 
 class PlaybackError(RuntimeError):
@@ -94,8 +118,13 @@ def evaluate_run(
     episodes: int | None = None,
     video: Path | None = None,
     fps: float | None = None,
+    on_frame: Callable[[int, int], None] | None = None,
+    render: RenderSettings = FAST,
 ) -> Playback:
-    """Play `episodes` (default the run's eval.episodes) deterministic episodes with the run's policies."""
+    """Play `episodes` (default the run's eval.episodes) deterministic episodes with the run's policies.
+
+    With `video`, `on_frame(frames written, most frames the video can have)` is called after each frame.
+    """
     run_dir = Path(run_dir)
     cfg = _load_config(run_dir)
     states, played, source = _actor_states(run_dir, iteration)
@@ -121,12 +150,19 @@ def evaluate_run(
             except (RuntimeError, KeyError) as exc:
                 first = str(exc).strip().splitlines()[0]
                 raise PlaybackError(f"{source}: weights do not fit the run's networks ({first})") from None
-        recorder = _VideoRecorder(evaluator.venv, video, fps) if video is not None else None
+        recorder = None
+        if video is not None:
+            most = evaluator.quota[0] * int(cfg.env.max_episode_steps)  # copy 0's episodes, none ending early
+            recorder = _VideoRecorder(evaluator.venv, video, fps, render, on_frame, most)
+        threads = torch.get_num_threads()
+        if render.single_thread_torch:
+            torch.set_num_threads(int(cfg.torch_threads))
         try:
             evaluation = evaluator.evaluate(
                 actors, max(played, 0), on_step=None if recorder is None else recorder.capture
             )
         finally:
+            torch.set_num_threads(threads)
             if recorder is not None:
                 recorder.close()
         return Playback(evaluation, played, source, 0 if recorder is None else recorder.frames)
@@ -137,19 +173,36 @@ def evaluate_run(
 class _VideoRecorder:
     """Copy 0 of a vector env rendered after every step into an MP4, following the robot's root body."""
 
-    def __init__(self, venv: Any, path: Path, fps: float | None):
+    def __init__(
+        self,
+        venv: Any,
+        path: Path,
+        fps: float | None,
+        render: RenderSettings = FAST,
+        on_frame: Callable[[int, int], None] | None = None,
+        most_frames: int = 0,
+    ):
         import imageio.v2 as imageio
         import mujoco
 
         self.venv, self.frames = venv, 0
+        self.reflection, self.reflection_flag = render.reflection, mujoco.mjtRndFlag.mjRND_REFLECTION
+        self.on_frame, self.most_frames = on_frame, most_frames
         model = venv.model
-        try:
+        shadow_size, samples = int(model.vis.quality.shadowsize), int(model.vis.quality.offsamples)
+        try:  # both are read when the renderer's context is made; neither is physics
+            if render.shadow_size is not None:
+                model.vis.quality.shadowsize = render.shadow_size
+            if render.multisamples is not None:
+                model.vis.quality.offsamples = render.multisamples
             self.renderer = mujoco.Renderer(model, *VIDEO_SIZE)
         except Exception as exc:  # noqa: BLE001 -- no OpenGL backend: one line that says what to set
             raise PlaybackError(
                 f"cannot render ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa and install its "
                 "library (Debian: libegl1 libegl-mesa0, or libosmesa6)"
             ) from None
+        finally:
+            model.vis.quality.shadowsize, model.vis.quality.offsamples = shadow_size, samples
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
         self.camera.trackbodyid = 1 if model.nbody > 1 else 0
@@ -159,12 +212,19 @@ class _VideoRecorder:
         step_seconds = float(model.opt.timestep) * int(venv.frame_skip)
         rate = fps if fps is not None else 1.0 / step_seconds
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = imageio.get_writer(path, fps=rate, codec="libx264", quality=5, macro_block_size=16)
+        extra = [] if render.x264_preset is None else ["-preset", render.x264_preset]
+        self.writer = imageio.get_writer(
+            path, fps=rate, codec="libx264", quality=5, macro_block_size=16, ffmpeg_params=extra
+        )
 
     def capture(self) -> None:
         self.renderer.update_scene(self.venv.datas[0], camera=self.camera)
+        if not self.reflection:
+            self.renderer.scene.flags[self.reflection_flag] = 0
         self.writer.append_data(np.asarray(self.renderer.render()))
         self.frames += 1
+        if self.on_frame is not None:
+            self.on_frame(self.frames, self.most_frames)
 
     def close(self) -> None:
         self.writer.close()

@@ -96,6 +96,7 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
     assert played.returncode == 0, played.stderr
     assert "episode 1: return" in played.stdout and "length 25" in played.stdout
     assert f"wrote {video}: 25 frames" in played.stdout
+    assert all(ch.isascii() for ch in played.stdout)  # no progress bar glyphs off a terminal
     import imageio.v2 as imageio
 
     reader = imageio.get_reader(video)  # its len() is inf: list(reader) would try to preallocate that
@@ -103,3 +104,26 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
     assert frames.shape == (25, 480, 640, 3)
     assert all(frame.std() > 20 for frame in frames)  # a floor, a sky and a robot, not one flat colour
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the robot moved
+
+
+def test_video_progress_off_a_terminal_is_plain_lines(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from harness.commands import eval as eval_command
+
+    monkeypatch.setattr(eval_command, "PLAIN_PROGRESS_SECONDS", 0.0)
+    with eval_command._FrameProgress(tmp_path / "a.mp4") as on_frame:
+        for frame in range(1, 4):
+            on_frame(frame, 1000)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 3 and lines[-1].startswith(f"video {tmp_path / 'a.mp4'}: 3/1000 frames (0%), ")
+    assert lines[-1].endswith(" frames/s") and all(line.isascii() for line in lines)
+    with eval_command._FrameProgress(None) as on_frame:  # no video: no progress
+        assert on_frame is None
+
+
+def test_the_fast_render_settings_change_only_the_renderer() -> None:
+    from madpo.playback import FAST, ORIGINAL
+
+    assert ORIGINAL.shadow_size is None and ORIGINAL.multisamples is None and ORIGINAL.reflection
+    assert FAST.reflection and FAST.shadow_size == 1024 and FAST.multisamples == 0

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from harness.console import console, fail
+
+PLAIN_PROGRESS_SECONDS = 10.0  # off a terminal: a progress line at most this often
 
 
 def _choose_offscreen_backend() -> None:
@@ -46,7 +49,10 @@ def eval_run(
     if video is not None and video.suffix.lower() != ".mp4":
         fail(f"--video {video}: give a file name ending in .mp4")
     try:
-        played = evaluate_run(run_dir, iteration=checkpoint, episodes=episodes, video=video)
+        with _FrameProgress(video) as on_frame:
+            played = evaluate_run(
+                run_dir, iteration=checkpoint, episodes=episodes, video=video, on_frame=on_frame
+            )
     except PlaybackError as exc:
         fail(str(exc))
     except OSError as exc:
@@ -65,3 +71,54 @@ def eval_run(
     )
     if video is not None:
         console.print(f"wrote {video}: {played.frames} frames", highlight=False, soft_wrap=True)
+
+
+class _FrameProgress:
+    """The video's frames as they are written: a rich bar on a terminal, else a plain line at most every
+    PLAIN_PROGRESS_SECONDS. The total is the most frames copy 0's episodes can have (none ending early)."""
+
+    def __init__(self, video: Path | None) -> None:
+        self.video = video
+        self.progress: Any = None
+        self.last_line = 0.0
+
+    def __enter__(self) -> Any:
+        if self.video is None:
+            return None
+        self.started = self.last_line = time.monotonic()
+        rich_console = console.get()
+        if rich_console.is_terminal:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.progress = Progress(
+                TextColumn(f"video {self.video}"),
+                BarColumn(bar_width=16),
+                MofNCompleteColumn(),
+                TextColumn("frames, ETA"),
+                TimeRemainingColumn(),
+                console=rich_console,
+                transient=True,
+            )
+            self.progress.__enter__()
+            self.task = self.progress.add_task("video", total=None)
+        return self.frame
+
+    def __exit__(self, *exc: object) -> None:
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
+
+    def frame(self, frames: int, most: int) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, completed=frames, total=most)
+            return
+        now = time.monotonic()
+        if now - self.last_line < PLAIN_PROGRESS_SECONDS:
+            return
+        self.last_line = now
+        rate = frames / (now - self.started)
+        console.print(
+            f"video {self.video}: {frames}/{most} frames ({100 * frames / most:.0f}%), {rate:.1f} frames/s",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
