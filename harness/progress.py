@@ -44,6 +44,7 @@ class CellRow:
     steps_per_s: float | None
     progress_age: float | None  # seconds since the cell last reported progress
     error: str | None  # the last line of the error tail, for failed cells
+    wall_time: float | None = None  # seconds in the training loop by its latest progress (this attempt)
 
 
 @dataclass
@@ -57,14 +58,16 @@ class SweepSnapshot:
 
     @property
     def steps_per_s(self) -> float:
-        """The sweep's current throughput: the sum of its running cells' recent steps/s."""
-        return sum(
-            row.steps_per_s or 0.0
-            for row in self.rows
-            if row.status == "running"
-            and row.progress_age is not None
-            and row.progress_age < STALE_PROGRESS_SECONDS
-        )
+        """The sweep's throughput from its cells' own progress: each cell that reported lately counts
+        its steps over its time in the loop (evaluations and checkpoints included, which the last
+        iteration's steps/s leaves out), summed. A cell that resumed counted earlier steps too, so it
+        counts at most its last iteration's rate."""
+        return sum(cell_rate(row) for row in self.rows if _reporting(row))
+
+    @property
+    def steps_done(self) -> int:
+        """Steps trained in every cell so far (a done cell all of its own)."""
+        return sum(row.env_steps for row in self.rows)
 
     @property
     def remaining_steps(self) -> int:
@@ -75,13 +78,58 @@ class SweepSnapshot:
             if row.status in ("running", "interrupted", "pending")
         )
 
-    @property
-    def eta_seconds(self) -> float | None:
-        """Remaining steps over the current throughput; None when nothing runs (no rate to go by)."""
+    def eta_seconds(self, rate: float | None = None) -> float | None:
+        """Remaining steps over `rate` (default steps_per_s); None when there is no rate to go by."""
         if self.remaining_steps == 0:
             return 0.0
-        rate = self.steps_per_s
+        rate = self.steps_per_s if rate is None else rate
         return self.remaining_steps / rate if rate > 0 else None
+
+
+def _reporting(row: CellRow) -> bool:
+    """A cell with fresh progress trains somewhere, whatever its lock says from here (another host)."""
+    return (
+        row.status in ("running", "interrupted")
+        and row.progress_age is not None
+        and row.progress_age < STALE_PROGRESS_SECONDS
+    )
+
+
+def cell_rate(row: CellRow) -> float:
+    """A cell's steps/s from its own progress: its steps over its time in the loop, at most the last
+    iteration's rate (a resumed cell's steps include the earlier attempts')."""
+    rates = [r for r in (row.steps_per_s,) if r is not None]
+    if row.wall_time and row.wall_time > 0 and row.env_steps > 0:
+        rates.append(row.env_steps / row.wall_time)
+    return min(rates) if rates else 0.0
+
+
+class RateTracker:
+    """The sweep's rate as its step counts grow: steps done over the last `window` seconds of snapshots.
+
+    It counts what every cell actually trained between two looks, so start-up, evaluation, checkpoints
+    and cells finishing between looks are all in it; until it has `min_seconds` of growth to go by, it
+    says None (use the cells' own rates).
+    """
+
+    def __init__(self, window: float = 300.0, min_seconds: float = 20.0) -> None:
+        self.window, self.min_seconds = window, min_seconds
+        self.samples: list[tuple[float, int]] = []
+
+    def add(self, when: float, steps_done: int) -> float | None:
+        if self.samples and steps_done < self.samples[-1][1]:
+            self.samples.clear()  # a cell reran from scratch (--rerun-failed): start over
+        self.samples.append((when, steps_done))
+        while len(self.samples) > 2 and when - self.samples[1][0] >= self.window:
+            self.samples.pop(0)
+        return self.rate
+
+    @property
+    def rate(self) -> float | None:
+        (t0, s0), (t1, s1) = self.samples[0], self.samples[-1]
+        if t1 - t0 < self.min_seconds or s1 == s0:
+            return None
+        return (s1 - s0) / (t1 - t0)
 
 
 def read_snapshot(sweep_dir: Path) -> SweepSnapshot:
@@ -117,6 +165,7 @@ def read_snapshot(sweep_dir: Path) -> SweepSnapshot:
                 env_steps=steps,
                 total_steps=total,
                 steps_per_s=_float(progress.get("steps_per_s")),
+                wall_time=_float(progress.get("wall_time")),
                 progress_age=now - updated if isinstance(updated, (int, float)) else None,
                 error=tail.strip().splitlines()[-1] if status == "failed" and tail.strip() else None,
             )
@@ -154,14 +203,15 @@ def format_duration(seconds: float | None) -> str:
     return f"{minutes}m{secs:02d}s" if minutes else f"{secs}s"
 
 
-def summary_line(snapshot: SweepSnapshot) -> str:
+def summary_line(snapshot: SweepSnapshot, rate: float | None = None) -> str:
+    """Counts by status, the rate (`rate`, e.g. a RateTracker's, else the cells' own) and the ETA."""
     counts = ", ".join(
         f"{snapshot.count(s)} {s}" for s in STATUS_ORDER if snapshot.count(s) or s != "interrupted"
     )
-    rate = snapshot.steps_per_s
+    rate = snapshot.steps_per_s if rate is None else rate
     return (
         f"sweep {snapshot.name}: {len(snapshot.rows)} cells: {counts}; "
-        f"{rate:,.0f} steps/s; ETA {format_duration(snapshot.eta_seconds)}"
+        f"{rate:,.0f} steps/s; ETA {format_duration(snapshot.eta_seconds(rate))}"
     )
 
 
@@ -210,14 +260,16 @@ def sweep_outcome(snapshot: SweepSnapshot, elapsed: str, report: str) -> tuple[l
     return lines, 1
 
 
-def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> list[str]:
+def render(
+    snapshot: SweepSnapshot, show_all: bool = False, width: int = 80, rate: float | None = None
+) -> list[str]:
     """The summary line, a table of running (or, with show_all, every) cell, and failed cells' errors.
 
     Lines with ANSI styles (click drops them off a terminal). The table fits `width` by leaving out tries,
     steps/s and % in that order; cell ids are never cut. Lines are never folded either, so they can be
     read by grep and copied whole.
     """
-    parts = [styled(summary_line(snapshot), "bold")]
+    parts = [styled(summary_line(snapshot, rate), "bold")]
     shown = [
         row
         for row in snapshot.rows
@@ -227,7 +279,7 @@ def render(snapshot: SweepSnapshot, show_all: bool = False, width: int = 80) -> 
         rows = []
         for row in sorted(shown, key=lambda r: (STATUS_ORDER.index(r.status), r.cell_id)):
             fraction = row.env_steps / row.total_steps if row.total_steps else 0.0
-            rate = row.steps_per_s if row.status == "running" else None
+            rate = cell_rate(row) if row.status == "running" else None
             rows.append(
                 [
                     row.cell_id,
@@ -269,6 +321,7 @@ class LiveView:
         self._last = 0.0
         self._statuses: dict[str, str] = {}
         self._last_line = 0.0
+        self.rates = RateTracker()
 
     def __enter__(self) -> LiveView:
         if self.console.is_terminal:
@@ -291,8 +344,9 @@ class LiveView:
             return
         self._last = now
         snapshot = read_snapshot(self.sweep_dir)
+        rate = self.rates.add(now, snapshot.steps_done)  # None until the counts have grown a while
         if self._live is not None:
-            self._live.update(live_renderable(render(snapshot, width=self.console.width)))
+            self._live.update(live_renderable(render(snapshot, width=self.console.width, rate=rate)))
             return
         # Not a terminal (CI logs, pipes): print what changed, and the summary every 30 s.
         changed = False
@@ -306,7 +360,7 @@ class LiveView:
                 changed = True
         if force or changed or now - self._last_line > 30:
             self._last_line = now
-            self.console.print(summary_line(snapshot), markup=False, highlight=False, soft_wrap=True)
+            self.console.print(summary_line(snapshot, rate), markup=False, highlight=False, soft_wrap=True)
 
 
 @dataclass
