@@ -34,6 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 from harness import runstate
 from harness.csvlog import with_csv
 from harness.tensorboard import with_tensorboard
+from harness.wandb_log import with_wandb
 from madpo.sink import MetricSink
 
 TrainFn = Callable[[DictConfig, Path, MetricSink, "Callable[[dict], None] | None"], dict]
@@ -141,13 +142,15 @@ def run_cell(
     train_fn: TrainFn | None = None,
     sink_factory: SinkFactory | None = None,
     tensorboard: bool = False,
+    wandb: bool = False,
 ) -> str:
     """Run the cell in `cell_dir` to completion and return its final status.
 
     Returns "done" or "failed", or LOCKED without touching anything when another process holds the cell.
     `train_fn` and `sink_factory` default to madpo.train.train_run and harness.runlog.McapSink; tests
     inject fakes to exercise the mechanics quickly. `tensorboard`: also write TensorBoard events into
-    <cell_dir>/tensorboard/ as the run goes (`madpo sweep --tensorboard`).
+    <cell_dir>/tensorboard/ as the run goes (`madpo sweep --tensorboard`). `wandb`: also log the cell to
+    one W&B run named by its cell id and grouped by its sweep (`madpo sweep --wandb`, harness.wandb_log).
     """
     cell_dir = Path(cell_dir)
     lock = runstate.CellLock(cell_dir)
@@ -155,7 +158,7 @@ def run_cell(
     try:
         if not lock.acquire():
             return LOCKED
-        return _run_locked(cell_dir, train_fn, sink_factory, tensorboard, cell_start)
+        return _run_locked(cell_dir, train_fn, sink_factory, tensorboard, wandb, cell_start)
     except OSError as exc:
         if runstate.is_disk_error(exc):
             raise runstate.DiskFullError(runstate.disk_error_line(exc, cell_dir)) from None
@@ -169,6 +172,7 @@ def _run_locked(
     train_fn: TrainFn | None,
     sink_factory: SinkFactory | None,
     tensorboard: bool,
+    wandb: bool,
     cell_start: float,
 ) -> str:
     # Read the state only with the lock held: another process may have just finished the cell.
@@ -203,10 +207,9 @@ def _run_locked(
     cell_metadata["overrides"] = json.dumps(state.get("overrides", {}), sort_keys=True)
     log_sink = make_sink(cell_dir / runstate.LOG_FILE, float(cfg.log.flush_seconds))
     steps_per_iteration = int(cfg.train.n_envs) * int(cfg.train.rollout_steps)
-    sink = _CellSink(
-        with_tensorboard(with_csv(log_sink, cell_dir), cell_dir, steps_per_iteration, live=tensorboard),
-        cell_metadata,
-    )
+    views = with_tensorboard(with_csv(log_sink, cell_dir), cell_dir, steps_per_iteration, live=tensorboard)
+    # The W&B run takes its name and group from the "cell" metadata _CellSink sends when the run begins.
+    sink = _CellSink(with_wandb(views, cell_dir, live=wandb), cell_metadata)
     progress = ProgressWriter(cell_dir, int(cfg.budget.total_steps))
     try:
         train_start = time.perf_counter()

@@ -113,26 +113,8 @@ def _wandb_records(path: Path):
             yield record
 
 
-def test_wandb_offline_run_holds_name_group_config_and_metrics(
-    tmp_path: Path, fake_env: None, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    pytest.importorskip("wandb")
-    from harness.runner import _CellSink
-    from harness.wandb_log import WandbSink
-
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    monkeypatch.setenv("WANDB_DIR", str(tmp_path / "wb"))
-    monkeypatch.setenv("WANDB_SILENT", "true")
-    (tmp_path / "wb").mkdir()
-    run_dir = tmp_path / "happo_s1_abc"
-    cell = {"sweep": "demo-sweep", "cell_id": "happo_HalfCheetah-6x1_s1_abc"}  # as run_cell adds them
-    wandb_sink = WandbSink(run_dir)
-    memory = MemorySink()
-    from madpo.train import train_run
-
-    train_run(compose_config(["algo=happo", *TINY]), run_dir, _CellSink(TeeSink(memory, wandb_sink), cell))
-    wandb_sink.close()
-    (offline,) = (tmp_path / "wb" / "wandb").glob("offline-run-*")
+def read_wandb_offline_run(offline: Path) -> tuple[object, list[dict[str, str]], list[int]]:
+    """One offline run directory's run record, history rows ({key: JSON value}) and exit codes."""
     (log,) = offline.glob("run-*.wandb")
     runs, history, exits = [], [], []
     for record in _wandb_records(log):
@@ -146,6 +128,32 @@ def test_wandb_offline_run_holds_name_group_config_and_metrics(
         elif kind == "exit":
             exits.append(record.exit.exit_code)
     (run,) = runs
+    return run, history, exits
+
+
+def test_wandb_offline_run_holds_name_group_config_and_metrics(
+    tmp_path: Path, fake_env: None, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest
+) -> None:
+    wandb = pytest.importorskip("wandb")
+    from harness.runner import _CellSink
+    from harness.wandb_log import WandbSink
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path / "wb"))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    wandb.teardown()  # W&B keeps the settings of a process's first run; this test's WANDB_DIR is a new one
+    request.addfinalizer(wandb.teardown)
+    (tmp_path / "wb").mkdir()
+    run_dir = tmp_path / "happo_s1_abc"
+    cell = {"sweep": "demo-sweep", "cell_id": "happo_HalfCheetah-6x1_s1_abc"}  # as run_cell adds them
+    wandb_sink = WandbSink(run_dir)
+    memory = MemorySink()
+    from madpo.train import train_run
+
+    train_run(compose_config(["algo=happo", *TINY]), run_dir, _CellSink(TeeSink(memory, wandb_sink), cell))
+    wandb_sink.close()
+    (offline,) = (tmp_path / "wb" / "wandb").glob("offline-run-*")
+    run, history, exits = read_wandb_offline_run(offline)
     assert (run.display_name, run.run_group, run.project) == (cell["cell_id"], "demo-sweep", "madpo")
     config = {item.key: item.value_json for item in run.config.update}
     assert '"happo"' in config["algo"] and '"HalfCheetah-6x1"' in config["env"]

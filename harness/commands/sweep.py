@@ -42,6 +42,13 @@ def sweep_command(
     tensorboard: Annotated[
         bool, typer.Option(help="Also write TensorBoard events beside each cell's run.mcap as it runs")
     ] = False,
+    wandb: Annotated[
+        bool,
+        typer.Option(
+            help="Also log each cell to its own Weights & Biases run, named by its cell id and grouped by "
+            "the sweep (offline, for `wandb sync`, when W&B cannot be reached)"
+        ),
+    ] = False,
 ) -> None:
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
@@ -61,8 +68,15 @@ def sweep_command(
         _print_grid(cells, root, rerun_failed)
         return
     settings = dataclasses.replace(spec.executor, workers=workers or spec.executor.workers)
+    if wandb:
+        from harness.wandb_log import WandbUnavailable, check_installed
+
+        try:
+            check_installed()  # here, in one line, rather than in every cell
+        except WandbUnavailable as exc:
+            fail(str(exc))
     try:
-        runner = make_executor(executor, settings, tensorboard=tensorboard)
+        runner = make_executor(executor, settings, tensorboard=tensorboard, wandb=wandb)
     except ExecutorError as exc:
         fail(str(exc))
     if detach and not runner.detached:

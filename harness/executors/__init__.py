@@ -148,7 +148,7 @@ class _InProcessJob(CellJob):
         try:
             executor = self._executor
             self._result = runner.run_cell(
-                self.cell_dir, executor.train_fn, executor.sink_factory, executor.tensorboard
+                self.cell_dir, executor.train_fn, executor.sink_factory, executor.tensorboard, executor.wandb
             )
         except BaseException:
             self._state, self._result = INTERRUPTED, "interrupted"
@@ -176,10 +176,12 @@ class InProcessExecutor(Executor):
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
         tensorboard: bool = False,
+        wandb: bool = False,
     ) -> None:
         self.train_fn = train_fn
         self.sink_factory = sink_factory
         self.tensorboard = tensorboard
+        self.wandb = wandb
 
     def map_cells(self, cell_dirs: Sequence[Path]) -> list[CellJob]:
         return [_InProcessJob(Path(d), self) for d in cell_dirs]
@@ -217,12 +219,14 @@ def make_executor(
     train_fn: runner.TrainFn | None = None,
     sink_factory: runner.SinkFactory | None = None,
     tensorboard: bool = False,
+    wandb: bool = False,
 ) -> Executor:
     """Build the executor called `name`.
 
-    Every backend's constructor takes (settings, train_fn=..., sink_factory=..., tensorboard=...); the two
-    functions must be importable module-level functions (they are pickled to worker processes) or None for
-    the real ones; `tensorboard` is handed to every cell's run_cell (live TensorBoard events).
+    Every backend's constructor takes (settings, train_fn=..., sink_factory=..., tensorboard=..., wandb=...);
+    the two functions must be importable module-level functions (they are pickled to worker processes) or
+    None for the real ones; `tensorboard` and `wandb` are handed to every cell's run_cell (live TensorBoard
+    events; one W&B run per cell).
     """
     if name not in EXECUTORS:
         raise ExecutorError(f"unknown executor {name!r}; valid executors: {', '.join(EXECUTORS)}")
@@ -233,5 +237,9 @@ def make_executor(
         raise ExecutorError(f"executor {name!r} is not available: {exc}") from None
     cls = getattr(module, class_name)
     return cls(
-        settings or ExecutorSettings(), train_fn=train_fn, sink_factory=sink_factory, tensorboard=tensorboard
+        settings or ExecutorSettings(),
+        train_fn=train_fn,
+        sink_factory=sink_factory,
+        tensorboard=tensorboard,
+        wandb=wandb,
     )

@@ -52,7 +52,8 @@ from harness.executors import (
 
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 STOP_GRACE_SECONDS = 60.0  # how long a worker gets to leave its cell resumable before SIGKILL
-TENSORBOARD_ARG = "tensorboard"  # a worker's last argument: its cells write TensorBoard events too ("": not)
+TENSORBOARD_ARG = "tensorboard"  # a worker's 4th argument: its cells write TensorBoard events too ("": not)
+WANDB_ARG = "wandb"  # a worker's 5th argument: its cells log to W&B too ("": not)
 PARENT_ENV = "MADPO_WORKER_PARENT"  # the sweep process's pid, for a worker to notice it is gone
 MAX_HANDOFFS = 3  # how often a cell goes back to the queue when its worker ends before starting it
 DISK_FULL = "disk-full"  # a worker's answer when its cell stopped on a full or read-only file system
@@ -103,7 +104,7 @@ def _answer(conn: multiprocessing.connection.Connection, message: tuple) -> bool
     return True
 
 
-def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool) -> None:
+def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool, wandb: bool = False) -> None:
     """A worker process: receive cell dirs, run each, answer (cell_dir, result, error)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)
@@ -120,7 +121,8 @@ def _worker_main(fd: int, train_ref: str, sink_ref: str, tensorboard: bool) -> N
         if cell_dir is None:
             return
         try:
-            answer = (cell_dir, runner.run_cell(Path(cell_dir), train_fn, sink_factory, tensorboard), None)
+            result = runner.run_cell(Path(cell_dir), train_fn, sink_factory, tensorboard, wandb)
+            answer = (cell_dir, result, None)
         except SystemExit:
             _answer(conn, (cell_dir, "interrupted", None))
             return
@@ -186,6 +188,7 @@ class LocalExecutor(Executor):
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
         tensorboard: bool = False,
+        wandb: bool = False,
     ) -> None:
         settings = settings or ExecutorSettings()
         workers = settings.workers if settings.workers is not None else (os.cpu_count() or 1)
@@ -195,6 +198,7 @@ class LocalExecutor(Executor):
         self._train_ref = function_ref(train_fn)
         self._sink_ref = function_ref(sink_factory)
         self.tensorboard = tensorboard
+        self.wandb = wandb
         self._queue: deque[_LocalJob] = deque()
         self._pool: list[_Worker] = []
         self._lock = threading.Lock()
@@ -275,6 +279,7 @@ class LocalExecutor(Executor):
                 self._train_ref,
                 self._sink_ref,
                 TENSORBOARD_ARG if self.tensorboard else "",
+                WANDB_ARG if self.wandb else "",
             ],
             pass_fds=(child_sock.fileno(),),
             env=env,
@@ -456,4 +461,10 @@ class LocalExecutor(Executor):
 
 
 if __name__ == "__main__":
-    _worker_main(int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4] == TENSORBOARD_ARG)
+    _worker_main(
+        int(sys.argv[1]),
+        sys.argv[2],
+        sys.argv[3],
+        sys.argv[4] == TENSORBOARD_ARG,
+        len(sys.argv) > 5 and sys.argv[5] == WANDB_ARG,
+    )

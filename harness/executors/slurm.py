@@ -78,16 +78,21 @@ class CellTask(submitit.helpers.Checkpointable):
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
         tensorboard: bool = False,
+        wandb: bool = False,
     ) -> None:
         self.train_fn = train_fn
         self.sink_factory = sink_factory
-        self.tensorboard = tensorboard  # pickled with the task, so a requeued task keeps it
+        # pickled with the task, so a requeued task keeps them
+        self.tensorboard = tensorboard
+        self.wandb = wandb
 
     def __call__(self, cell_dir: str) -> str:
         # scancel and preemption send SIGTERM, which submitit only logs: stop through the runner's interrupt
         # path instead (log closed, cell left resumable) rather than be SIGKILLed KillWait seconds later.
         signal.signal(signal.SIGTERM, _stop_on_sigterm)
-        return runner.run_cell(Path(cell_dir), self.train_fn, self.sink_factory, self.tensorboard)
+        # getattr: a task pickled before the W&B switch existed runs as it was submitted
+        wandb = getattr(self, "wandb", False)
+        return runner.run_cell(Path(cell_dir), self.train_fn, self.sink_factory, self.tensorboard, wandb)
 
 
 def _run_slurm(command: list[str], timeout_s: float = SLURM_TIMEOUT_S) -> str:
@@ -298,6 +303,7 @@ class SlurmExecutor(Executor):
         train_fn: runner.TrainFn | None = None,
         sink_factory: runner.SinkFactory | None = None,
         tensorboard: bool = False,
+        wandb: bool = False,
         poll_seconds: float = STATE_POLL_SECONDS,
     ) -> None:
         self.settings = (settings or ExecutorSettings()).slurm
@@ -322,7 +328,7 @@ class SlurmExecutor(Executor):
                 raise ExecutorError(
                     f"executor.slurm.partition={partition!r}: not usable here ({exc})"
                 ) from None
-        self.task = CellTask(train_fn, sink_factory, tensorboard)
+        self.task = CellTask(train_fn, sink_factory, tensorboard, wandb)
         self._cache = _StateCache(poll_seconds)
         self.job_ids: list[str] = []  # every array task submitted by this executor, in order
 
