@@ -20,6 +20,8 @@ from madpo import plugins
 from madpo.algos.settings import settings_of
 from madpo.checks import (
     COUNT,
+    LARGE_SIZES,
+    MAX_ROLLOUT,
     NONNEGATIVE,
     POSITIVE,
     SEED,
@@ -27,6 +29,8 @@ from madpo.checks import (
     Bound,
     ConfigError,
     require,
+    require_size,
+    shown,
 )
 from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError, check_scenario
 from madpo.options import STD_MODES
@@ -316,6 +320,7 @@ def validate(cfg: DictConfig) -> None:
     algo = cfg.algo
     require(algo.name in algorithms(), "algo.name", algo.name, f"must be one of {', '.join(algorithms())}")
     settings_of(algo.name).check(algo)  # each algorithm owns its keys (madpo/algos/settings.py)
+    _check_sizes(cfg)
     try:
         check_scenario(cfg.env.name)
     except ScenarioError as exc:
@@ -329,6 +334,35 @@ def validate(cfg: DictConfig) -> None:
     for key, choices in (("std", STD_MODES), ("action_map", ACTION_MAPS)):
         value = cfg.train[key]
         require(value in choices, f"train.{key}", value, f"must be one of {', '.join(choices)}")
+
+
+def _check_sizes(cfg: DictConfig) -> None:
+    """Sizes that allocate stay under madpo.checks.LARGE_SIZES unless large sizes are allowed."""
+    for key, limit in LARGE_SIZES.items():
+        found, value = _get(cfg, key)
+        if not found:
+            continue
+        value = list(value) if isinstance(value, ListConfig) else value
+        for size in value if isinstance(value, list) else [value]:
+            if is_number(size):
+                require_size(f"{key}={shown(value)}", size, limit)
+    n_envs, rollout = _get(cfg, "train.n_envs")[1], _get(cfg, "train.rollout_steps")[1]
+    if is_number(n_envs) and is_number(rollout):
+        require_size(
+            f"train.n_envs x train.rollout_steps = {n_envs} x {rollout}",
+            n_envs * rollout,
+            MAX_ROLLOUT,
+            "transitions per iteration, more than",
+        )
+
+
+def _get(cfg: DictConfig, key: str) -> tuple[bool, Any]:
+    node: Any = cfg
+    for part in key.split("."):
+        if not isinstance(node, DictConfig) or part not in node:
+            return False, None
+        node = node[part]
+    return True, node
 
 
 def is_number(value: Any) -> bool:

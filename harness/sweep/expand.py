@@ -17,7 +17,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from harness import runstate
-from harness.sweep.language import Grid, Override, Pattern, SweepError, SweepSpec, sweep_error
+from harness.sweep.language import Grid, Override, Pattern, SweepError, SweepSpec, shown, sweep_error
 from madpo.config import ConfigError, compose_config, config_dirs, is_number, to_yaml, validate
 
 FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
@@ -154,7 +154,8 @@ class _Composer:
             ok, value, expected = _coerce(default, item.value)
             if not ok:
                 raise self.error(
-                    item.origin, f"must be {expected} like the config's {default!r}, got {item.value!r}"
+                    item.origin,
+                    f"must be {expected} like the config's {shown(default)}, got {shown(item.value)}",
                 )
             values[item.key] = value
         return values

@@ -40,7 +40,9 @@ line "sweeps/x.yaml: <key>: <what>".
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,10 +84,18 @@ RESERVED_KEYS = {
     "budget.name": "budget",
 }
 PATTERN_SHORTHANDS = {"algo": "algo.name", "env": "env.name", "scenario": "env.name", "seed": "seed"}
-NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+# Matched whole: `$` would also match before a final newline (a name "nl\n"); `\Z` only at the end, so
+# NAME_RE.match and NAME_RE.fullmatch agree.
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*\Z")
+KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 MAX_NAME_LENGTH = 100  # a directory name, well under the file systems' 255 bytes
 # A grid bigger than this is almost always a typo (`seeds: 100000000`); `max_cells:` raises the limit.
 DEFAULT_MAX_CELLS = 5000
+# A sweep file is a page of settings: bigger files (or a device like /dev/zero) are refused before reading.
+MAX_FILE_BYTES = 1 << 20
+# Values in the file with its aliases expanded: `&a [*a, *a, ...]` nested a few times is a billion.
+MAX_VALUES = 100_000
+MAX_SHOWN = 80  # characters of a value quoted in an error message
 
 
 class SweepError(ValueError):
@@ -93,8 +103,21 @@ class SweepError(ValueError):
 
 
 def sweep_error(path: Path, key: str, what: str) -> SweepError:
-    """The error for `key` of the sweep file at `path`; `what` is folded onto one line."""
-    return SweepError(f"{path}: {key}: {' '.join(what.split())}")
+    """The error for `key` of the sweep file at `path`; `what` is folded onto one line (and cut)."""
+    return SweepError(f"{path}: {shorten(key)}: {shorten(what, 4 * MAX_SHOWN)}")
+
+
+def shorten(text: str, limit: int = MAX_SHOWN) -> str:
+    """`text` on one line, cut to about `limit` characters with how long it was."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text):,} characters)"
+
+
+def shown(value: Any) -> str:
+    """A value as an error message quotes it: its repr, cut to a readable length."""
+    return shorten(repr(value))
 
 
 @dataclass(frozen=True)
@@ -178,7 +201,7 @@ class _Parser:
             raise self.error(key or "top level", f"must be a mapping, got {_type_name(value)}")
         for k in value:
             if not isinstance(k, str):
-                raise self.error(key, f"keys must be strings, got {k!r}")
+                raise self.error(key, f"keys must be strings, got {shown(k)}")
         if allowed is not None:
             allowed = tuple(allowed)
             unknown = [k for k in value if k not in allowed]
@@ -198,7 +221,9 @@ class _Parser:
             if not isinstance(name, str):
                 raise self.error(f"{key}[{i}]", f"must be a name, got {_type_name(name)}")
             if valid is not None and name not in valid:
-                raise self.error(f"{key}[{i}]", f"unknown {key[:-1]} {name!r}; valid: {', '.join(valid)}")
+                raise self.error(
+                    f"{key}[{i}]", f"unknown {key[:-1]} {shown(name)}; valid: {', '.join(valid)}"
+                )
             if check is not None:
                 try:
                     check(name)
@@ -238,7 +263,7 @@ class _Parser:
             raise self.error(
                 where, f"set through the sweep's {RESERVED_KEYS[key]!r} field, not as an override"
             )
-        if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$", key):
+        if not KEY_RE.fullmatch(key):
             raise self.error(where, "not a dotted config key")
         return key
 
@@ -292,7 +317,7 @@ class _Parser:
             values = {}
             for k, v in item.items():
                 path = PATTERN_SHORTHANDS.get(k, k)
-                if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$", path):
+                if not KEY_RE.fullmatch(path):
                     raise self.error(f"{where}.{k}", "not a dotted config key")
                 accepted = tuple(v) if isinstance(v, list) else (v,)
                 if not accepted:
@@ -305,7 +330,7 @@ class _Parser:
         value = self.mapping(value, "executor", EXECUTOR_KEYS)
         workers = value.get("workers")
         if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
-            raise self.error("executor.workers", f"must be a positive integer, got {workers!r}")
+            raise self.error("executor.workers", f"must be a positive integer, got {shown(workers)}")
         slurm = self.mapping(value.get("slurm", {}) or {}, "executor.slurm", SLURM_KEYS)
         defaults = SlurmSettings()
         kwargs: dict[str, Any] = {}
@@ -317,12 +342,18 @@ class _Parser:
                     raise self.error(where, f"must be a partition name, got {_type_name(v)}")
             elif k == "mem_gb":
                 if v is not None and (not is_number(v) or v <= 0):
-                    raise self.error(where, f"must be a positive number, got {v!r}")
+                    raise self.error(where, f"must be a positive number, got {shown(v)}")
             elif k == "additional":
                 v = self.mapping(v, where)
-                v = {str(a): str(b) for a, b in v.items()}
+                for option, setting in v.items():
+                    if not isinstance(setting, str):
+                        raise self.error(
+                            f"{where}.{option}",
+                            "an sbatch option's value must be a string (quote it), "
+                            f"got {_type_name(setting)}",
+                        )
             elif isinstance(default, int) and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
-                raise self.error(where, f"must be a positive integer, got {v!r}")
+                raise self.error(where, f"must be a positive integer, got {shown(v)}")
             kwargs[k] = v
         return ExecutorSettings(workers=workers, slurm=SlurmSettings(**kwargs))
 
@@ -339,37 +370,35 @@ def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
     """Parse a sweep file and check its shape (expand checks the configs); `budget` overrides its own."""
     path = Path(path)
     parser = _Parser(path)
+    raw = _read_bounded(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read the sweep file ({exc.strerror or exc})") from None
+        text = raw.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")  # as read_text() reads
     except UnicodeDecodeError as exc:
         raise SweepError(
             f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})"
         ) from None
-    try:
-        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 -- a SafeLoader subclass
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: {_yaml_error(exc)}") from None
+    data = _load_yaml(path, text)
     if data is None:
         raise parser.error("name", "missing (the file is empty)")
     data = parser.mapping(data, "", TOP_KEYS)
     max_cells = data.get("max_cells", DEFAULT_MAX_CELLS)
     if not isinstance(max_cells, int) or isinstance(max_cells, bool) or max_cells < 1:
-        raise parser.error("max_cells", f"must be an integer >= 1, got {max_cells!r}")
+        raise parser.error("max_cells", f"must be an integer >= 1, got {shown(max_cells)}")
     parser.max_cells = max_cells
     for required in ("name", "budget"):
         if required not in data:
             raise parser.error(required, "missing (required)")
     name = data["name"]
-    if not isinstance(name, str) or not NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise parser.error("name", "must be a name of letters, digits, '.', '_' and '-'")
     if len(name) > MAX_NAME_LENGTH:
         raise parser.error("name", f"is {len(name)} characters long; at most {MAX_NAME_LENGTH}")
     chosen_budget = budget if budget is not None else data["budget"]
     if chosen_budget not in budgets():
         key = "--budget" if budget is not None else "budget"
-        raise parser.error(key, f"unknown budget {chosen_budget!r}; valid budgets: {', '.join(budgets())}")
+        raise parser.error(
+            key, f"unknown budget {shown(chosen_budget)}; valid budgets: {', '.join(budgets())}"
+        )
 
     base = {k: data[k] for k in GRID_KEYS if k in data and k != "name"}
     grid_items = data.get("grids")
@@ -400,6 +429,80 @@ def load_sweep(path: Path | str, budget: str | None = None) -> SweepSpec:
         exclude=parser.patterns(data.get("exclude", []), "exclude"),
         executor=parser.executor(data.get("executor", {}) or {}),
     )
+
+
+def _read_bounded(path: Path) -> bytes:
+    """The bytes of a regular file of at most MAX_FILE_BYTES; anything else is one line, read no further."""
+    try:
+        # stat first: opening a FIFO would wait for a writer
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise SweepError(f"{path}: not a regular file; a sweep file is a YAML file")
+        with open(path, "rb") as file:
+            info = os.fstat(file.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise SweepError(f"{path}: not a regular file; a sweep file is a YAML file")
+            if info.st_size > MAX_FILE_BYTES:
+                raise SweepError(
+                    f"{path}: {info.st_size:,} bytes, more than a sweep file's limit of {MAX_FILE_BYTES:,}"
+                )
+            raw = file.read(MAX_FILE_BYTES + 1)  # the file may grow after the check
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot read the sweep file ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise SweepError(f"{path}: more than a sweep file's limit of {MAX_FILE_BYTES:,} bytes")
+    return raw
+
+
+def _load_yaml(path: Path, text: str) -> Any:
+    """The file's YAML document, refused in one line when its aliases expand past MAX_VALUES values."""
+    loader = _StrictLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_size(node) > MAX_VALUES:
+            raise SweepError(
+                f"{path}: with its aliases (*name) expanded the file holds more than {MAX_VALUES:,} values; "
+                "a sweep file needs no such structure"
+            )
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        raise SweepError(f"{path}: {shorten(_yaml_error(exc), 4 * MAX_SHOWN)}") from None
+    except RecursionError:
+        raise SweepError(f"{path}: nested too deeply to be a sweep file") from None
+    finally:
+        loader.dispose()
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """Nodes under `root`, each alias counted as a copy of what it names; more than MAX_VALUES once past
+    it (and for an alias inside what it names). Each node is sized once: a bomb costs what its text does."""
+    sizes: dict[int, int] = {}
+    on_path: set[int] = set()
+
+    def size(node: yaml.Node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in on_path:
+            return MAX_VALUES + 1  # a structure containing itself: endless when expanded
+        total = 1
+        if isinstance(node, (yaml.SequenceNode, yaml.MappingNode)):
+            on_path.add(key)
+            children = (
+                node.value
+                if isinstance(node, yaml.SequenceNode)
+                else [part for pair in node.value for part in pair]
+            )
+            for child in children:
+                total += size(child)
+                if total > MAX_VALUES:
+                    break
+            on_path.discard(key)
+        sizes[key] = total
+        return total
+
+    return size(root)
 
 
 def _parse_grid(
