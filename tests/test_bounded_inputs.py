@@ -188,3 +188,11 @@ def test_madpo_train_refuses_a_huge_network_in_one_line(
     assert result.exit_code == 2, result.output
     message = result.output.strip()
     assert len(message.splitlines()) == 1 and "MADPO_ALLOW_LARGE=1" in message, message
+
+
+def test_slurm_settings_built_in_code_take_string_options_only() -> None:
+    from harness.executors import ExecutorError, ExecutorSettings, SlurmSettings
+    from harness.executors.slurm import SlurmExecutor
+
+    with pytest.raises(ExecutorError, match="additional.constraint: an sbatch option and its value must be"):
+        SlurmExecutor(ExecutorSettings(slurm=SlurmSettings(additional={"constraint": ["a", "b"]})))

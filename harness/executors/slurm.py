@@ -463,5 +463,13 @@ def _check_settings(s: SlurmSettings) -> None:
         raise ExecutorError(f"executor.slurm.mem_gb={s.mem_gb!r}: must be a positive number of GB")
     if s.partition is not None and (not isinstance(s.partition, str) or not s.partition.strip()):
         raise ExecutorError(f"executor.slurm.partition={s.partition!r}: must be a partition name")
+    if not isinstance(s.additional, dict):
+        raise ExecutorError("executor.slurm.additional: must be a mapping of sbatch options to strings")
+    for option, value in s.additional.items():
+        if not isinstance(option, str) or not isinstance(value, str):
+            raise ExecutorError(
+                f"executor.slurm.additional.{str(option)[:80]}: an sbatch option and its value must be "
+                f"strings, got {type(value).__name__}"
+            )
     if "hold" in s.additional:
         raise ExecutorError("executor.slurm.additional: 'hold' is set by madpo itself")
