@@ -156,6 +156,9 @@ class Curve:
     values: np.ndarray
     logged_to: float  # the furthest env step the run logged anything at (episodes end more rarely)
     metric: str = "train"
+    # metric "eval": the step of the run's last evaluation when its return was not finite (NaN, inf); the
+    # curve ends at the last finite one, and the run has no final score (final_score)
+    not_finite_at: float | None = None
 
     @property
     def last_step(self) -> float:
@@ -175,7 +178,16 @@ def return_curves(data: ReportData, metric: str = "eval") -> dict[str, Curve]:
     logged_to = tidy.groupby(["sweep", "cell"], observed=True)["step"].max().to_dict()
     names = [EVAL_METRIC] if metric == "eval" else [RETURN_METRIC, metrics.EPISODE_RETURN]
     wanted = tidy[tidy["metric"].isin(names)]
-    wanted = wanted[np.isfinite(wanted["value"].to_numpy(dtype=float))]
+    finite = np.isfinite(wanted["value"].to_numpy(dtype=float))
+    last_evaluation: dict[tuple[str, str], float] = {}
+    if metric == "eval" and not finite.all():
+        # where a run's last evaluation has no finite return, its last finite one is not its final score
+        last_step = wanted.groupby(["sweep", "cell"], observed=True)["step"].max().to_dict()
+        bad = wanted[~finite]
+        for sweep, cell, step in zip(bad["sweep"], bad["cell"], bad["step"], strict=True):
+            if step == last_step[(sweep, cell)]:
+                last_evaluation[(sweep, cell)] = float(step)
+    wanted = wanted[finite]
     for (sweep, cell, name), rows in wanted.groupby(["sweep", "cell", "metric"], observed=True, sort=False):
         run = by_key[(sweep, cell)]
         if name == metrics.EPISODE_RETURN and run.key in curves:
@@ -183,7 +195,11 @@ def return_curves(data: ReportData, metric: str = "eval") -> dict[str, Curve]:
         means = rows.groupby("step", sort=True)["value"].mean()
         steps = means.index.to_numpy(dtype=float)
         end = max(float(logged_to[(sweep, cell)]), float(steps[-1]))
-        curves[run.key] = Curve(run, steps, means.to_numpy(dtype=float), end, metric)
+        curve = Curve(run, steps, means.to_numpy(dtype=float), end, metric)
+        at = last_evaluation.get((sweep, cell))
+        if at is not None and at > curve.last_step:  # no finite return at that step at all
+            curve.not_finite_at = at
+        curves[run.key] = curve
     return curves
 
 
@@ -213,10 +229,11 @@ def final_score(
 ) -> float:
     """A run's final score: its last evaluation (metric "eval"), or the mean return of the training
     episodes that ended in the last `window` share of [0, end_step] (the last episode's when none did);
-    NaN when the run stopped logging more than `tolerance` of end_step early."""
+    NaN when the run stopped logging more than `tolerance` of end_step early, and when its last evaluation
+    is not finite (an earlier evaluation does not stand in for it; the report warns, naming the run)."""
     if curve.logged_to < end_step * (1.0 - tolerance):
         return math.nan
     if curve.metric == "eval":
-        return float(curve.values[-1])
+        return math.nan if curve.not_finite_at is not None else float(curve.values[-1])
     inside = curve.steps >= end_step * (1.0 - window)
     return float(np.mean(curve.values[inside])) if inside.any() else float(curve.values[-1])

@@ -23,6 +23,8 @@ import yaml
 from harness.report.curves import LogRows, log_rows, tidy_frame
 from harness.report.studies import STUDY_KEYS
 from harness.runstate import CONFIG_FILE, LOG_FILE, STATE_FILE, cell_dirs, read_grid
+from madpo import metrics
+from madpo.sink import TOPIC_ITERATION
 
 # Override keys that name the cell rather than change the algorithm.
 IDENTITY_KEYS = frozenset({"algo", "env", "seed", "budget"})
@@ -51,6 +53,7 @@ class RunRecord:
     params: dict[str, Any] = field(default_factory=dict)  # STUDY_KEYS values from the resolved config
     budget_steps: int | None = None
     shared: frozenset[str] = frozenset()  # override keys every run of the report sets to the same value
+    gaps: str | None = None  # iterations missing inside the log ("iterations 1-8"), e.g. lost before a resume
 
     @property
     def key(self) -> str:
@@ -189,8 +192,42 @@ def _load_cell(sweep: str, cell_dir: Path) -> tuple[RunRecord, LogRows | None]:
         problem=problem,
         params=params,
         budget_steps=budget,
+        gaps=_iteration_gaps(records, metadata),
     )
     return run, log_rows(records) if has_log else None
+
+
+def _iteration_gaps(
+    records: dict[str, list[dict[str, Any]]], metadata: dict[str, dict[str, str]]
+) -> str | None:
+    """The iterations missing between the first and the last of a log's iteration records, and the resumes
+    the log notes ("iterations 1-8; resumed at iteration 9"); None when there is no gap.
+
+    The trainer logs one record per iteration, so a gap is records lost: a log cut short before a resume
+    keeps its complete chunks, and the resumed run goes on from its checkpoint's iteration."""
+    found = set()
+    for rec in records.get(TOPIC_ITERATION, []):
+        value = rec.get(metrics.ITERATION)
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            found.add(value)
+    if not found:
+        return None
+    missing: list[tuple[int, int]] = []
+    expected = 0
+    for iteration in sorted(found):
+        if iteration > expected:
+            missing.append((expected, iteration - 1))
+        expected = iteration + 1
+    if not missing:
+        return None
+    spans = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in missing[:5])
+    more = f" and {len(missing) - 5} more gaps" if len(missing) > 5 else ""
+    count = sum(b - a + 1 for a, b in missing)
+    resumes = sorted(
+        int(name.split("/", 1)[1]) for name in metadata if name.startswith("resume/") and name[7:].isdigit()
+    )
+    at = f"; resumed at iteration {', '.join(map(str, resumes))}" if resumes else ""
+    return f"{count} iterations missing ({spans}{more}){at}"
 
 
 def _shared_overrides(runs: list[RunRecord]) -> frozenset[str]:

@@ -50,6 +50,19 @@ def coverage(ctx: ReportContext) -> None:
                 f"{arm}: {len(with_curve)} runs with returns{of}, fewer than {MIN_RUNS}; its confidence "
                 "intervals are unreliable"
             )
+    for r in ctx.data.runs:
+        name = f"{r.key} ({label_of(r.algorithm)}, {r.scenario}, seed {r.seed})"
+        if r.gaps:
+            ctx.warn(
+                f"{name}: its log has {r.gaps}; its curves join the iterations on either side of the gap"
+            )
+        curve = ctx.curves.get(r.key)
+        if curve is not None and curve.not_finite_at is not None:
+            ctx.warn(
+                f"{name}: its last evaluation (step {curve.not_finite_at:.0f}) has no finite return; a run's "
+                "final score is its last evaluation, so this run has none and is left out of the final "
+                "scores (its curve ends at its last finite evaluation)"
+            )
     ctx.save_table(
         tables.Table(
             "table_runs",
@@ -62,6 +75,9 @@ def coverage(ctx: ReportContext) -> None:
     )
     if ctx.coverage:
         pd.concat(ctx.coverage, ignore_index=True).to_csv(ctx.out / "coverage_curves.csv", index=False)
+        ctx.save_file(
+            "coverage_curves.csv", "runs reaching each step of each line of the curve figures (CSV)"
+        )
 
 
 def _cell_order(item: tuple[tuple[str, str, str], list[RunRecord]]) -> tuple:
