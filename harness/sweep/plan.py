@@ -7,6 +7,7 @@ written under an older layout of the config tree is adopted under its new id (`a
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,31 +36,73 @@ def sweep_dir(results_dir: Path, name: str) -> Path:
 
 
 def prepare(
-    spec: SweepSpec, cells: list[Cell], results_dir: Path, rerun_failed: bool = False
+    spec: SweepSpec,
+    cells: list[Cell],
+    results_dir: Path,
+    rerun_failed: bool = False,
+    replace_grid: bool = False,
 ) -> list[CellPlan]:
     """Create the cells' directories (config.yaml, state.json) where missing and decide what each needs.
 
-    Existing cells keep everything they have; with `rerun_failed`, failed cells go back to pending.
+    Existing cells keep everything they have; with `rerun_failed`, failed cells go back to pending. A grid
+    that leaves out cells of the one recorded for the sweep (another sweep file of the same name) is
+    refused unless `replace_grid`; the done cells it leaves out stay in the grid, listed as kept.
     """
     root = sweep_dir(results_dir, spec.name)
+    kept = _kept_cells(spec, cells, root, replace_grid)  # before anything is written
     root.mkdir(parents=True, exist_ok=True)
     held = adopt_upgraded_cells(cells, root)  # left under an older id: a process is running it there
     runstate.write_text_atomic(root / SWEEP_FILE, spec.text)
-    runstate.write_json_atomic(
-        root / GRID_FILE,
-        {
-            "sweep": spec.name,
-            "budget": spec.budget,
-            "source": str(spec.path),
-            "cells": [c.cell_id for c in cells],
-        },
-    )
+    grid = {
+        "sweep": spec.name,
+        "budget": spec.budget,
+        "source": str(spec.path),
+        "cells": [c.cell_id for c in cells] + kept,
+    }
+    if kept:
+        grid[KEPT] = kept
+    runstate.write_json_atomic(root / GRID_FILE, grid)
     return [
         CellPlan(cell, held[cell.cell_id], "running", "skip")
         if cell.cell_id in held
         else _prepare_cell(cell, root / cell.cell_id, rerun_failed)
         for cell in cells
     ]
+
+
+KEPT = "kept"  # grid.json: done cells of an earlier grid, listed after this grid's own cells
+
+
+def _recorded_grid(root: Path) -> tuple[list[str], list[str]]:
+    """(the recorded grid's cell ids, those of them kept from an earlier grid); empty without a record."""
+    cells = runstate.read_grid(root) or []
+    try:
+        kept = json.loads((root / GRID_FILE).read_text()).get(KEPT) or []
+    except (OSError, ValueError, AttributeError):
+        kept = []
+    return cells, [str(c) for c in kept] if isinstance(kept, list) else []
+
+
+def _kept_cells(spec: SweepSpec, cells: list[Cell], root: Path, replace_grid: bool) -> list[str]:
+    """The recorded grid's done cells this grid leaves out, to keep listed; refuses leaving cells out
+    unless `replace_grid` (SweepError, one line). Cells adopted under a newer id are not left out."""
+    recorded, kept = _recorded_grid(root)
+    if not recorded:
+        return []
+    planned = {c.cell_id for c in cells}
+    adopted = {path.name for path in upgraded_cells(cells, root).values()}
+    left_out = [c for c in recorded if c not in planned and c not in adopted]
+    done = [c for c in left_out if cell_status_on_disk(root / c) == "done"]
+    dropped = [c for c in left_out if c not in kept]
+    if dropped and not replace_grid:
+        done_dropped = sum(1 for c in dropped if c in done)
+        raise SweepError(
+            f"{spec.path}: the grid of sweep {spec.name!r} in {root} has {len(dropped)} cells this file "
+            f"does not ({done_dropped} of them done; a sweep file of the same name with another grid?); "
+            "give this sweep another name, or run with --replace-grid to replace the grid (its done cells "
+            "stay listed)"
+        )
+    return done
 
 
 def upgraded_cells(cells: list[Cell], root: Path) -> dict[str, Path]:
