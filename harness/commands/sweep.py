@@ -35,6 +35,13 @@ def sweep_command(
         bool, typer.Option(help="Print the expanded grid and what is done; run nothing")
     ] = False,
     rerun_failed: Annotated[bool, typer.Option(help="Run failed cells again")] = False,
+    replace_grid: Annotated[
+        bool,
+        typer.Option(
+            help="Replace the grid recorded for the sweep's name when this file's grid leaves cells of it "
+            "out (its done cells stay listed)"
+        ),
+    ] = False,
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),
     detach: Annotated[
         bool, typer.Option(help="Return after submitting (executors whose jobs outlive this command)")
@@ -82,7 +89,7 @@ def sweep_command(
     if detach and not runner.detached:
         fail(f"--detach: the {executor!r} executor runs cells in this process's workers; it cannot detach")
     try:
-        plans = sweeps.prepare(spec, cells, results_dir, rerun_failed)
+        plans = sweeps.prepare(spec, cells, results_dir, rerun_failed, replace_grid=replace_grid)
     except (sweeps.SweepError, RunStateError) as exc:  # RunStateError: a linked cell directory or lock
         fail(str(exc))
     except OSError as exc:
