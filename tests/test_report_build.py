@@ -326,9 +326,9 @@ def test_dexhands_ports_get_their_own_fig4_panel(tmp_path: Path) -> None:
     result = build_report(
         ReportOptions(["dex"], iqm=True, reps=20, results_dir=results, reports_dir=tmp_path)
     )
+    # Ant's panel would be the all-MA-MuJoCo one again (the same one task): drawn once
     assert result.contents["fig4_iqm"]["panels"] == [
         "All MA-MuJoCo (1 task)",
-        "Ant (1 task)",
         "Bi-DexHands MuJoCo ports (1 task)",
     ]
 

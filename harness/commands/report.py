@@ -16,7 +16,8 @@ def report(
         list[str] | None, typer.Argument(help="Sweeps under --results-dir (default: all)")
     ] = None,
     name: Annotated[
-        str | None, typer.Option(help="Report directory name (default: sweep names joined by +)")
+        str | None,
+        typer.Option(help="Report directory name (default: the sweep names, sorted, joined by +: a+b)"),
     ] = None,
     iqm: Annotated[
         bool, typer.Option(help="Add the paper's Fig. 4: IQM of normalised return vs steps")
@@ -88,7 +89,7 @@ def report(
         results_dir=results_dir,
         reports_dir=reports_dir,
         references=references,
-        main=list(main or ["madpo"]),
+        main=list(main or []),  # empty: the default arms (madpo), and no word when there are none
         baselines=list(baselines or []),
     )
     try:
@@ -107,10 +108,12 @@ def report(
         err_console.print(f"madpo: left out: {line}", markup=False, highlight=False, soft_wrap=True)
     for problem in result.problems:
         err_console.print(f"madpo: recovered: {problem}", markup=False, highlight=False, soft_wrap=True)
+    # every file the report wrote: index.md names each; here the counts, and the other files by name
+    others = f", {', '.join(result.files)}" if result.files else ""
     console.print(
-        f"wrote {result.directory}/index.md: {len(result.figures) // 2} figures, {len(result.tables) // 3} "
-        "tables "
-        f"in {result.seconds:.1f} s",
+        f"wrote {result.directory}/index.md: {len(result.figures) // 2} figures (PNG, PDF), "
+        f"{len(result.tables) // 3} tables (Markdown, LaTeX, CSV){others} in {result.seconds:.1f} s",
         markup=False,
         highlight=False,
+        soft_wrap=True,
     )

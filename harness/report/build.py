@@ -87,7 +87,9 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
         raise ReportError(
             f"--strict: {len(data.missing)} cells have no complete result, e.g. {data.missing[0]}"
         )
-    sweeps = sorted({r.sweep for r in data.runs}) or options.sweeps
+    # the sweeps asked for, even one whose cells all are another's (counted once) or that has no runs yet;
+    # without names, every sweep that has runs
+    sweeps = sorted(set(options.sweeps)) or sorted({r.sweep for r in data.runs})
     name = options.name or "+".join(sweeps)
     target = Path(options.reports_dir) / name
     previous = _exit_on_sigterm()  # so that a SIGTERM, too, removes the hidden work directory below
@@ -119,12 +121,16 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
                 write_marl_eval(work / MARL_EVAL_FILE, ctx.curves.values(), ctx.arm, ctx.final)
             except MarlEvalError as exc:
                 raise ReportError(str(exc)) from None
+            ctx.save_file(
+                MARL_EVAL_FILE, "every run's return curve in marl-eval's JSON (`--export marl-eval`)"
+            )
         elif options.export:
             export = work / f"tidy.{options.export}"
             if options.export == "csv":
                 data.tidy.to_csv(export, index=False)
             else:
                 data.tidy.to_parquet(export, index=False)
+            ctx.save_file(export.name, f"every logged record as one tidy table (`--export {options.export}`)")
         result.seconds = time.perf_counter() - started
         _write_index(work, options, data, ctx, name)
         if target.exists():
@@ -201,6 +207,6 @@ def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: Repor
         if items:
             lines += [f"## {title}", ""] + [f"- {item}" for item in items] + [""]
     lines += ["## Figures and tables", ""] + ctx.sections
-    if options.export:
-        lines += [f"Tidy table: [tidy.{options.export}](tidy.{options.export})", ""]
+    if ctx.files:
+        lines += ["## Other files", "", *ctx.files, ""]
     (out / "index.md").write_text("\n".join(lines))

@@ -40,6 +40,7 @@ FINAL = {
     "train": f"its mean training return over the last {FINAL_WINDOW:.0%} of the scenario's steps",
 }
 BASELINE = "HAPPO"  # what the studies and the wall-time table compare against
+DEFAULT_MAIN = ["madpo"]  # the arms the probability of improvement is computed for unless --main says
 
 
 class ReportError(ValueError):
@@ -62,9 +63,9 @@ class ReportOptions:
     reference_file: Path = REFERENCE_FILE
     # another code base's curves drawn beside the runs: ("HARL HAPPO", docs/validation/harl_reference.csv)
     references: list[tuple[str, Path]] = field(default_factory=list)
-    # what the probability of improvement compares: arms named by label or algorithm (default: MADPO's
-    # arms against every other arm)
-    main: list[str] = field(default_factory=lambda: ["madpo"])
+    # what the probability of improvement compares: arms named by label or algorithm (empty: MADPO's arms,
+    # DEFAULT_MAIN, against every other arm, and no word when the report has none)
+    main: list[str] = field(default_factory=list)
     baselines: list[str] = field(default_factory=list)
 
 
@@ -73,6 +74,7 @@ class ReportResult:
     directory: Path
     figures: list[str] = field(default_factory=list)
     tables: list[str] = field(default_factory=list)
+    files: list[str] = field(default_factory=list)  # the other files: data beside the figures, exports
     warnings: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
@@ -119,6 +121,7 @@ class ReportContext:
             left_out=list(data.left_out),
         )
         self.sections: list[str] = []  # index.md's entries, one per figure or table, in the order written
+        self.files: list[str] = []  # index.md's entries for the other files (save_file)
         self.summary: list[str] = []  # index.md's lines in plain words, above its figures and tables
         self.coverage: list[pd.DataFrame] = []  # runs reaching each step of each curve panel's lines
         self.curves = self._curves()
@@ -252,6 +255,11 @@ class ReportContext:
         names = figures.save(fig, stem, self.out)
         self.result.figures.extend(names)
         self.sections.append(f"### {title}\n\n![{title}]({stem}.png)\n\n{how} [PDF]({stem}.pdf)\n")
+
+    def save_file(self, name: str, what: str) -> None:
+        """Name a file written into the report beside its figures and tables, in index.md and the output."""
+        self.result.files.append(name)
+        self.files.append(f"- [{name}]({name}): {what}")
 
     def save_table(self, table: tables.Table) -> None:
         names = tables.write(table, self.out)

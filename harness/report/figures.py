@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -65,6 +66,57 @@ def _grid(n: int, max_cols: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
+TITLE_SHARE = 0.96  # of its room (a panel's grid cell; the figure for a suptitle) a title may take
+MIN_TITLE_FONTSIZE = 6.0
+
+
+def _fit_text(text: plt.Text, room: float, renderer: object) -> None:
+    """Wrap `text` at spaces (then shrink its font) until it is at most `room` pixels wide."""
+    words = text.get_text().split()
+    if not words or text.get_window_extent(renderer).width <= room:
+        return
+    for width in range(len(" ".join(words)) - 1, 0, -1):
+        text.set_text(textwrap.fill(" ".join(words), width, break_long_words=False, break_on_hyphens=False))
+        if text.get_window_extent(renderer).width <= room:
+            return
+    while text.get_fontsize() > MIN_TITLE_FONTSIZE and text.get_window_extent(renderer).width > room:
+        text.set_fontsize(text.get_fontsize() - 0.5)
+
+
+def _titles(fig: Figure) -> list[tuple[plt.Text, float]]:
+    """Every visible title with the width it may take: a panel's, its grid cell's; the suptitle, the
+    figure's."""
+    out = []
+    for ax in fig.axes:
+        spec = ax.get_subplotspec() if ax.get_visible() else None
+        if spec is not None and ax.get_title():
+            span = spec.colspan.stop - spec.colspan.start
+            out.append((ax.title, TITLE_SHARE * fig.bbox.width * span / spec.get_gridspec().ncols))
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        out.append((fig._suptitle, TITLE_SHARE * fig.bbox.width))
+    return out
+
+
+def tight_layout(fig: Figure, rect: tuple[float, float, float, float] | None = None) -> None:
+    """fig.tight_layout, with every title fitted first, so that none is cut off at the figure's edge or
+    runs into its neighbour's (long arm labels, say): wrapped into its room, and once the panels are
+    placed, into the room its centre leaves to the figure's edges."""
+    renderer = fig.canvas.get_renderer()
+    for text, room in _titles(fig):
+        _fit_text(text, room, renderer)
+    fig.tight_layout(rect=rect)
+    moved = False
+    for text, room in _titles(fig):
+        box = text.get_window_extent(renderer)
+        centre = (box.x0 + box.x1) / 2
+        edge = TITLE_SHARE * 2 * min(centre - fig.bbox.x0, fig.bbox.x1 - centre)
+        if box.width > edge:
+            _fit_text(text, min(room, edge), renderer)
+            moved = True
+    if moved:
+        fig.tight_layout(rect=rect)
+
+
 def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols: int = 4) -> Figure:
     rows, cols = _grid(len(panels), max_cols)
     width = max(4.2 * cols, 7.0)
@@ -99,7 +151,7 @@ def curve_figure(panels: list[CurvePanel], ylabel: str, suptitle: str, max_cols:
     legend_rows = _legend(fig, labels, colors, width)
     fig.suptitle(suptitle, fontsize=11)
     # Keep the title and legend rows (about 0.3 inch each) above the panels.
-    fig.tight_layout(rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
+    tight_layout(fig, rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
     return fig
 
 
@@ -157,7 +209,7 @@ def log_figure(panels: list[LogPanel], suptitle: str, max_cols: int = 3) -> Figu
     height = fig.get_figheight()
     legend_rows = _legend(fig, labels, colors, width) if labels else 0
     fig.suptitle(suptitle, fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
+    tight_layout(fig, rect=(0, 0, 1, 1 - (0.35 + 0.28 * legend_rows) / height))
     return fig
 
 
@@ -240,7 +292,10 @@ def interval_figure(
     labels = sorted(estimates, key=label_order)
     colors = colors_for(labels)
     cols = len(metric_names)
-    fig, axes = plt.subplots(1, cols, figsize=(max(3.3 * cols, 6.0), 0.45 * len(labels) + 1.6), squeeze=False)
+    # room on the left for the longest label (about 0.08 inch a character), beyond the usual 1.5 inches
+    label_room = max(0.0, 0.08 * max((len(label) for label in labels), default=0) - 1.5)
+    width = max(3.3 * cols, 6.0) + label_room
+    fig, axes = plt.subplots(1, cols, figsize=(width, 0.45 * len(labels) + 1.6), squeeze=False)
     for j, (ax, name) in enumerate(zip(axes.flat, metric_names, strict=True)):
         for i, label in enumerate(labels):
             est = estimates[label]
@@ -255,7 +310,7 @@ def interval_figure(
         ax.grid(axis="x", alpha=0.3)
     fig.supxlabel(xlabel, fontsize=9)
     fig.suptitle(suptitle, fontsize=11)
-    fig.tight_layout()
+    tight_layout(fig)
     return fig
 
 
@@ -273,7 +328,7 @@ def profile_figure(taus: np.ndarray, profiles: dict[str, Estimate], xlabel: str,
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, frameon=False)
     ax.set_title(suptitle, fontsize=10)
-    fig.tight_layout()
+    tight_layout(fig)
     return fig
 
 
@@ -314,7 +369,7 @@ def sensitivity_figure(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, frameon=False)
     ax.set_title(suptitle, fontsize=10)
-    fig.tight_layout()
+    tight_layout(fig)
     return fig
 
 
@@ -372,7 +427,7 @@ def paired_figure(panels: list[PairedPanel], ylabel: str, suptitle: str, max_col
         bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()),
     )
     fig.suptitle(suptitle, fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.65 / fig.get_figheight()))
+    tight_layout(fig, rect=(0, 0, 1, 1 - 0.65 / fig.get_figheight()))
     return fig
 
 
@@ -393,7 +448,7 @@ def describe(fig: Figure) -> dict[str, list]:
         lines = [ln for ln in ax.get_lines() if np.isfinite(np.asarray(ln.get_ydata(), dtype=float)).any()]
         drawn.append(len(lines) + len(ax.patches) + len(ax.collections))
     return {
-        "panels": [ax.get_title() for ax in axes],
+        "panels": [" ".join(ax.get_title().split("\n")) for ax in axes],  # as written, unwrapped
         "legend": [t.get_text() for legend in legends for t in legend.get_texts()],
         "artists": drawn,
         "failed_marks": [

@@ -59,12 +59,16 @@ def iqm_curves(ctx: ReportContext) -> None:
         )
     dex = sorted(t for t in present if t.startswith(DEXHANDS_PREFIX))
     groups.append((f"Bi-DexHands MuJoCo ports ({count_tasks(len(dex))})", dex))
-    panels = [
-        p
-        for title, tasks in groups
-        if tasks
-        if (p := curve_panel(ctx, title, "fig4_iqm", lines, tasks, True, stats.iqm)) is not None
-    ]
+    # A group of the same tasks as one before it would be the same panel again (one task: "All MA-MuJoCo"
+    # and its robot's): drawn once, under the first group's title.
+    drawn: list[list[str]] = []
+    panels = []
+    for title, tasks in groups:
+        if not tasks or tasks in drawn:
+            continue
+        drawn.append(tasks)
+        if (panel := curve_panel(ctx, title, "fig4_iqm", lines, tasks, True, stats.iqm)) is not None:
+            panels.append(panel)
     if not panels:
         return
     fig = figures.curve_figure(panels, ctx.normalizer.short_label, "IQM of normalised return across tasks")

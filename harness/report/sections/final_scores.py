@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from harness.report import figures, stats, tables
-from harness.report.context import FINAL, ReportContext
+from harness.report.context import DEFAULT_MAIN, FINAL, ReportContext
 from harness.report.curves import Curve
 from harness.report.labels import ordered_tasks
 from harness.report.sections.estimates import arm_lines, final_matrix, finished_finals
@@ -183,17 +183,17 @@ def _improvement_pairs(ctx: ReportContext, arms: list[str]) -> list[tuple[str, s
     arm that is not an A). A name matches an arm by its label ("MADPO σ=30") or its algorithm (madpo)."""
     algorithm = {ctx.arm(c.run): c.run.algorithm.lower() for c in ctx.main}
 
-    def named(names: list[str], flag: str) -> list[str]:
+    def named(names: list[str], flag: str, asked: bool = True) -> list[str]:
         wanted = {n.lower() for n in names}
         found = [a for a in arms if a.lower() in wanted or algorithm.get(a) in wanted]
-        if not found:
+        if not found and asked:  # the default arm missing (a sweep without MADPO) is not worth a warning
             ctx.warn(
                 f"probability of improvement: {flag} {', '.join(names)} matches no arm (arms: "
                 f"{', '.join(arms)}); skipped"
             )
         return found
 
-    main = named(ctx.options.main, "--main")
+    main = named(ctx.options.main or DEFAULT_MAIN, "--main", asked=bool(ctx.options.main))
     if not main:
         return []
     others = [a for a in arms if a not in main]
