@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from madpo import checkpoint, plugins
+from madpo import checkpoint, plugins, render_backend
 from madpo.algos.base import make_actor
 from madpo.config import upgrade_config
 from madpo.envs.catalog import ScenarioError
@@ -185,6 +185,8 @@ class _VideoRecorder:
         import imageio.v2 as imageio
         import mujoco
 
+        if (backend := render_backend.problem()) is not None:
+            raise PlaybackError(backend)
         self.venv, self.frames = venv, 0
         self.reflection, self.reflection_flag = render.reflection, mujoco.mjtRndFlag.mjRND_REFLECTION
         self.on_frame, self.most_frames = on_frame, most_frames

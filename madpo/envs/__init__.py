@@ -6,7 +6,11 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from madpo import render_backend
 from madpo.envs.catalog import ScenarioError, VecEnv, check_scenario, scenario_family
+
+# MuJoCo refuses an unknown MUJOCO_GL at import, rendering or not: only rendering judges it
+render_backend.set_aside()
 
 if TYPE_CHECKING:
     from madpo.envs.dexhands import DexHandsVecEnv
