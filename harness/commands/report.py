@@ -7,13 +7,15 @@ from typing import Annotated
 
 import typer
 
+from harness.completion import complete_sweep_name
 from harness.console import console, err_console, fail
 from harness.report import EXPORT_FORMATS, NORMALIZATIONS
 
 
 def report(
     sweeps: Annotated[
-        list[str] | None, typer.Argument(help="Sweeps under --results-dir (default: all)")
+        list[str] | None,
+        typer.Argument(help="Sweeps under --results-dir (default: all)", autocompletion=complete_sweep_name),
     ] = None,
     name: Annotated[
         str | None,

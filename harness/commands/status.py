@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from harness.completion import complete_sweep_name
 from harness.console import console, echo, fail, terminal_width
 
 if TYPE_CHECKING:
@@ -49,7 +50,12 @@ def _reconcile_with_slurm(root: Path) -> None:
 
 
 def status_command(
-    sweep: Annotated[str, typer.Argument(help="Sweep name (as in results/<name>) or its directory")],
+    sweep: Annotated[
+        str,
+        typer.Argument(
+            help="Sweep name (as in results/<name>) or its directory", autocompletion=complete_sweep_name
+        ),
+    ],
     results_dir: Annotated[Path, typer.Option(help="Where sweeps keep their cells")] = Path("results"),
     show_all: Annotated[
         bool, typer.Option("--all", help="List every cell, not only running and failed ones")

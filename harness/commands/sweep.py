@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from harness.completion import complete_budget, complete_sweep_file
 from harness.console import console, echo, fail, fail_unwritable, fitted_table, terminal_width
 
 if TYPE_CHECKING:
@@ -22,7 +23,10 @@ def _interrupt_on_sigterm(signum: int, frame: FrameType | None) -> None:
 
 
 def sweep_command(
-    path: Annotated[Path, typer.Argument(help="The sweep file, e.g. sweeps/smoke.yaml")],
+    path: Annotated[
+        Path,
+        typer.Argument(help="The sweep file, e.g. sweeps/smoke.yaml", autocompletion=complete_sweep_file),
+    ],
     workers: Annotated[
         int | None,
         typer.Option(min=1, help="Local worker processes (default: the sweep's, else the number of cores)"),
@@ -30,7 +34,10 @@ def sweep_command(
     executor: Annotated[
         str, typer.Option(help="Where cells run: local (worker processes), slurm (submitit) or inprocess")
     ] = "local",
-    budget: Annotated[str | None, typer.Option(help="Budget profile instead of the sweep's own")] = None,
+    budget: Annotated[
+        str | None,
+        typer.Option(help="Budget profile instead of the sweep's own", autocompletion=complete_budget),
+    ] = None,
     dry_run: Annotated[
         bool, typer.Option(help="Print the expanded grid and what is done; run nothing")
     ] = False,

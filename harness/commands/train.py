@@ -129,7 +129,7 @@ def train(
     if multirun:
         if run_dir is not None:
             fail("--run-dir: a -m sweep keeps its runs in results/<sweep name>/<cell>/; leave --run-dir out")
-        _multirun(overrides, workers, tensorboard, print_cfg)
+        _multirun(overrides, workers, tensorboard, wandb, print_cfg)
         return
     listed = sweep_lists(overrides)
     if listed:
@@ -267,7 +267,9 @@ def plain_progress_line(
     )
 
 
-def _multirun(overrides: list[str], workers: int | None, tensorboard: bool, print_cfg: bool) -> None:
+def _multirun(
+    overrides: list[str], workers: int | None, tensorboard: bool, wandb: bool, print_cfg: bool
+) -> None:
     """`madpo train -m ...`: write the ad-hoc sweep's file and run it as `madpo sweep FILE` would."""
     from harness.commands.sweep import sweep_command
     from harness.multirun import MultirunError, sweep_text, write_sweep
@@ -288,4 +290,4 @@ def _multirun(overrides: list[str], workers: int | None, tensorboard: bool, prin
         fail(str(exc))
     except OSError as exc:
         fail_unwritable(exc, results_dir, "the working directory")
-    sweep_command(path=path, workers=workers, results_dir=results_dir, tensorboard=tensorboard)
+    sweep_command(path=path, workers=workers, results_dir=results_dir, tensorboard=tensorboard, wandb=wandb)
