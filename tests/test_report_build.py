@@ -281,6 +281,7 @@ def test_cli_strict_missing_cells_and_bad_options(tmp_path: Path) -> None:
         (["--reps", "0"], "--reps 0: must be a positive integer"),
         (["--metric", "test"], "--metric 'test': must be one of eval, train"),
         (["--name", "../x"], "--name '../x': must be a plain directory name"),
+        (["--name", "x\n"], "--name 'x\\n': must be a plain directory name"),  # matched whole
     ):
         bad = runner.invoke(app, ["report", "s", *common, *args])
         assert bad.exit_code == 2 and message in bad.output, bad.output

@@ -48,7 +48,7 @@ from harness.sweep import MAX_NAME_LENGTH, NAME_RE
 
 __all__ = ["ReportError", "ReportOptions", "ReportResult", "build_report"]
 
-REPORT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")  # sweep names joined by '+'
+REPORT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]*\Z")  # sweep names joined by '+'
 
 
 def _check(options: ReportOptions) -> None:
