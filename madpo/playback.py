@@ -213,7 +213,14 @@ class _VideoRecorder:
         self.camera.elevation = -20.0
         step_seconds = float(model.opt.timestep) * int(venv.frame_skip)
         rate = fps if fps is not None else 1.0 / step_seconds
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:  # a path that cannot be written is one line here, not ffmpeg's command line later
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "wb"):
+                pass
+        except OSError as exc:
+            self.renderer.close()
+            raise PlaybackError(f"--video {path}: cannot write it ({exc.strerror or exc})") from None
+        self.path = path
         extra = [] if render.x264_preset is None else ["-preset", render.x264_preset]
         self.writer = imageio.get_writer(
             path, fps=rate, codec="libx264", quality=5, macro_block_size=16, ffmpeg_params=extra
@@ -223,7 +230,10 @@ class _VideoRecorder:
         self.renderer.update_scene(self.venv.datas[0], camera=self.camera)
         if not self.reflection:
             self.renderer.scene.flags[self.reflection_flag] = 0
-        self.writer.append_data(np.asarray(self.renderer.render()))
+        try:
+            self.writer.append_data(np.asarray(self.renderer.render()))
+        except OSError as exc:  # ffmpeg stopped (a full disk, a vanished directory): its first line only
+            raise PlaybackError(f"--video {self.path}: ffmpeg stopped ({str(exc).splitlines()[0]})") from None
         self.frames += 1
         if self.on_frame is not None:
             self.on_frame(self.frames, self.most_frames)

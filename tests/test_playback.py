@@ -104,6 +104,12 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
     assert frames.shape == (25, 480, 640, 3)
     assert all(frame.std() > 20 for frame in frames)  # a floor, a sky and a robot, not one flat colour
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the robot moved
+    # a video path that cannot be written is one line naming it, not ffmpeg's command line
+    for unwritable in ("/proc/x.mp4", str(tmp_path / "episode.mp4" / "inside.mp4")):
+        refused = run_madpo(["eval", str(run_dir), "--episodes", "1", "--video", unwritable], env=env)
+        assert refused.returncode != 0 and "ffmpeg" not in refused.stderr.lower(), refused.stderr
+        lines = refused.stderr.strip().splitlines()
+        assert len(lines) == 1 and unwritable in lines[0] and "cannot write it" in lines[0], refused.stderr
 
 
 def test_video_progress_off_a_terminal_is_plain_lines(

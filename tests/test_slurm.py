@@ -77,10 +77,11 @@ def write_sweep(
 
 
 def make_cell(directory: Path, algo: str, seed: int, total_steps: int) -> Path:
-    """One pending cell on disk, prepared by the sweep code from a one-cell sweep file."""
+    """One pending cell on disk, prepared by the sweep code from a one-cell sweep file; a second call
+    for the same directory adds its cell beside the first (the one-cell grid replaces the recorded one)."""
     name = directory.name
     spec = sweeps.load_sweep(write_sweep(directory.parent, name, [algo], [seed], total_steps))
-    (plan,) = sweeps.prepare(spec, sweeps.expand(spec), directory.parent)
+    (plan,) = sweeps.prepare(spec, sweeps.expand(spec), directory.parent, replace_grid=True)
     return plan.cell_dir
 
 
