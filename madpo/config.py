@@ -32,7 +32,7 @@ from madpo.checks import (
     require_size,
     shown,
 )
-from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError, check_scenario
+from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError, check_scenario, family_of
 from madpo.options import STD_MODES
 
 CONF_DIR = Path(__file__).parent / "conf"
@@ -413,7 +413,19 @@ def upgrade_resolved(data: dict[str, Any]) -> dict[str, Any]:
     # The key kept holds the value the trainer read, also where an override had set it apart.
     for old in (*MOVED_KEYS, *RETIRED_KEYS):
         _pop(upgraded, old)
+    # env.agent_obsk is a key of the scenarios whose observations have neighbourhoods (MaMuJoCo's) only;
+    # the others' configs carried it unread.
+    if isinstance(env, dict) and "agent_obsk" in env and not _has_neighbourhoods(env.get("name")):
+        env.pop("agent_obsk")
     return upgraded
+
+
+def _has_neighbourhoods(scenario: Any) -> bool:
+    """Whether `scenario`'s family reads env.agent_obsk (True for a name no family knows: leave it be)."""
+    try:
+        return family_of(str(scenario)).neighbourhoods
+    except ScenarioError:
+        return True
 
 
 def upgrade_config(cfg: DictConfig) -> DictConfig:

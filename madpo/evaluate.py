@@ -95,7 +95,7 @@ class Evaluator:
             env.name,
             n_envs=n_envs,
             obs_mode=env.obs_mode,
-            agent_obsk=env.agent_obsk,
+            agent_obsk=env.get("agent_obsk", 1),  # only scenarios with neighbourhoods have the key
             seed=eval_seed(self.seed, 0),
             max_episode_steps=env.max_episode_steps,
             action_map=cfg.train.action_map,

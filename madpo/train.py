@@ -241,7 +241,7 @@ def build(cfg: DictConfig) -> tuple[Any, Algorithm, Collector]:
             env.name,
             n_envs=cfg.train.n_envs,
             obs_mode=env.obs_mode,
-            agent_obsk=env.agent_obsk,
+            agent_obsk=env.get("agent_obsk", 1),  # only scenarios with neighbourhoods have the key
             seed=cfg.seed,
             max_episode_steps=env.max_episode_steps,
             action_map=cfg.train.action_map,

@@ -393,3 +393,15 @@ def test_a_checkpoint_whose_identity_is_not_a_config_is_refused_in_one_line(
         train_run(today, tmp_path, MemorySink())
     assert "\n" not in str(raised.value)
     assert (tmp_path / CHECKPOINT_FILE).read_bytes() == before
+
+
+def test_only_scenarios_with_neighbourhoods_carry_agent_obsk_and_older_configs_drop_it() -> None:
+    assert compose_config(["env=Walker2d-6x1", "env.agent_obsk=2"]).env.agent_obsk == 2
+    for env in ("MuJoCo-ShadowHandPen", "MuJoCo-ShadowHandOver"):
+        today = compose_config([f"env={env}"])
+        assert "agent_obsk" not in today.env
+        data = OmegaConf.to_container(today, resolve=False)
+        data["env"]["agent_obsk"] = 1  # as the tree wrote it before: accepted and unread
+        assert to_yaml(upgrade_config(OmegaConf.create(data))) == to_yaml(today)
+    with pytest.raises(ConfigError, match="env.agent_obsk"):
+        compose_config(["env=MuJoCo-ShadowHandPen", "env.agent_obsk=2"])

@@ -79,6 +79,9 @@ class Family:
     # The factory builds whatever the run's env config names (env=pettingzoo: env.factory, env.kwargs): it
     # also gets that config group, as `env_config`, and the family has no dims of its own to show.
     configured: bool = False
+    # Its observations have agent neighbourhoods (MaMuJoCo's agent_obsk): only then does a scenario's
+    # config carry env.agent_obsk, and the factory get it.
+    neighbourhoods: bool = False
 
     @property
     def runnable(self) -> bool:
@@ -143,6 +146,7 @@ MAMUJOCO = register_family(
             "Humanoid-17x1",
         ),
         "madpo.envs.vec_env:MaMuJoCoVecEnv",
+        neighbourhoods=True,
     )
 )
 

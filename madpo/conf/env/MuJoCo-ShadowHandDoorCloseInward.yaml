@@ -5,7 +5,6 @@
 env:
   name: MuJoCo-ShadowHandDoorCloseInward
   obs_mode: local       # local: own hand block + task tail (the original's agent split); global: full obs + one-hot id
-  agent_obsk: 1         # unused by the Shadow Hand tasks
   max_episode_steps: 250  # the original's episodeLength
   paper_steps: 20000000 # budget=paper: the paper's Bi-DexHands runs are 2e7 steps (Table 5)
 # The scenario's train.* values: paper Tables 3-4 network, learning rates and clip; Table 3 rollout shape.

@@ -7,7 +7,6 @@ env:
   factory: null         # package.module:function returning a ParallelEnv; required
   kwargs: null          # keyword arguments of the factory, e.g. 'env.kwargs={n_walkers: 2}'
   obs_mode: local       # local: each agent's own observation from the env; global: the state + a one-hot agent id
-  agent_obsk: 1         # unused here
   max_episode_steps: 1000  # a time limit on top of the env's own (a truncation either way)
   paper_steps: 10000000 # budget=paper's steps
 train:

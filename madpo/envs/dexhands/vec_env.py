@@ -40,8 +40,9 @@ class DexHandsVecEnv:
     obs_mode "local" (the original's multi-agent split): each agent sees its own hand block and the task
     tail; "global": each agent sees the full observation plus a one-hot agent id. The critic's `state` is
     the full observation (the original's single-agent observation) in both modes. `agent_obsk` is accepted
-    for the make_vec_env signature and unused: the two hands share no joint, so the neighbourhood of a hand
-    at any depth is that hand. `max_episode_steps` None means the task's own length. `action_map` is
+    for the make_vec_env signature and unused (the family has no neighbourhoods, so its configs carry no
+    env.agent_obsk): the two hands share no joint, so the neighbourhood of a hand at any depth is that
+    hand. `max_episode_steps` None means the task's own length. `action_map` is
     checked and unused: the originals clip actions to [-1, 1], which both of its values mean here.
 
     This class holds what all tasks share (hands, actions, stepping, observation layout, checkpoints).

@@ -4,7 +4,6 @@
 env:
   name: ArmReach-2x1
   obs_mode: global      # global (state + one-hot agent id) or local (own joint, target, fingertip offset)
-  agent_obsk: 1         # unused: each agent sees its own joint
   max_episode_steps: 100  # 2 s at 50 Hz
   paper_steps: 1000000  # budget=paper: no paper has this task; a million steps learns it
 # The scenario's train.* values.
