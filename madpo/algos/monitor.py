@@ -39,12 +39,8 @@ COEF_LOW, COEF_HIGH = 1e-4, 1e4  # the range incentive_target may set the coeffi
 ESTIMATE_NAMES = {M.DIV_INTER: "inter-agent divergence", M.DIV_INTRA: "intra-agent divergence"}
 
 
-def global_norm(grads: tuple[Tensor | None, ...] | list[Tensor]) -> float:
-    """The norm of all the tensors together, in a few calls (it runs on every gradient step)."""
-    present = [g for g in grads if g is not None]
-    if not present:
-        return 0.0
-    return float(torch.linalg.vector_norm(torch.stack(torch._foreach_norm(present))))
+def global_norm(grads: tuple[Tensor | None, ...]) -> float:
+    return math.sqrt(sum(float(g.square().sum()) for g in grads if g is not None))
 
 
 def flat_parameters(actor: nn.Module) -> Tensor:
@@ -186,11 +182,11 @@ class MonitoredIncentive:
     def measure(self) -> None:
         """After the backward pass of (surrogate - term): p.grad + the term's gradient is the surrogate's."""
         params = trainable(self.incentive.actor)
-        both = [(p.grad, g) for p, g in zip(params, self.term_grads, strict=True) if p.grad is not None]
-        alone = [grad for grad, g in both if g is None]
-        both = [(grad, g) for grad, g in both if g is not None]
-        summed = torch._foreach_add([grad for grad, _ in both], [g for _, g in both]) if both else []
-        norm_surrogate, norm_term = global_norm([*summed, *alone]), global_norm(self.term_grads)
+        surrogate_grads = tuple(
+            None if p.grad is None else p.grad if g is None else p.grad + g
+            for p, g in zip(params, self.term_grads, strict=True)
+        )
+        norm_surrogate, norm_term = global_norm(surrogate_grads), global_norm(self.term_grads)
         self.ratios.append(norm_term / norm_surrogate if norm_surrogate > 0 else math.inf)
 
     def finish(self) -> None:
