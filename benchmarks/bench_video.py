@@ -127,7 +127,7 @@ def main() -> None:
         print(
             f"  frames   {len(diffs)} sampled: {100 * changed:.1f}% of pixels differ, mean |diff| "
             f"{np.mean([d.mean() for d in diffs]):.2f} of 255, max {max(int(d.max()) for d in diffs)} "
-            "(edges no longer anti-aliased, shadow edges from the smaller map)"
+            "(edges no longer anti-aliased, shadow edges from the smaller map, no reflection in the floor)"
         )
 
 

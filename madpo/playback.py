@@ -39,16 +39,19 @@ class RenderSettings:
     multisamples: int | None = (
         0  # the offscreen buffer's samples per pixel (0: no anti-aliasing); None: the model's (4)
     )
-    reflection: bool = True  # the floor's mirror image of the robot (a second pass over the scene)
+    reflection: bool = False  # the floor's mirror image of the robot (a second pass over the scene)
     x264_preset: str | None = "veryfast"  # libx264's speed preset; None: ffmpeg's default (medium)
     single_thread_torch: bool = True  # play with cfg.torch_threads, as the trainer does, not every core
 
 
 FAST = RenderSettings()
-# Before the settings: the model's 4096 shadow map and 4 samples per pixel, x264's medium preset, torch
-# on every core. FAST draws the same scene from the same camera with edges not anti-aliased and shadow
-# edges from a 1024 map: 3-4x the frames per second on two busy cores (benchmarks/bench_video.py).
-ORIGINAL = RenderSettings(shadow_size=None, multisamples=None, x264_preset=None, single_thread_torch=False)
+# Before the settings: the model's 4096 shadow map and 4 samples per pixel, the floor's reflection, x264's
+# medium preset, torch on every core. FAST draws the same scene from the same camera with edges not
+# anti-aliased, shadow edges from a 1024 map and no mirror image of the robot in the floor
+# (benchmarks/bench_video.py prints both ways' frames per second and how the frames differ).
+ORIGINAL = RenderSettings(
+    shadow_size=None, multisamples=None, reflection=True, x264_preset=None, single_thread_torch=False
+)
 
 
 class PlaybackError(RuntimeError):

@@ -132,4 +132,4 @@ def test_the_fast_render_settings_change_only_the_renderer() -> None:
     from madpo.playback import FAST, ORIGINAL
 
     assert ORIGINAL.shadow_size is None and ORIGINAL.multisamples is None and ORIGINAL.reflection
-    assert FAST.reflection and FAST.shadow_size == 1024 and FAST.multisamples == 0
+    assert not FAST.reflection and FAST.shadow_size == 1024 and FAST.multisamples == 0
