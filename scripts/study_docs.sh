@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # docs/results/<sweep>: a study's report as the docs keep it. Builds `madpo report <sweep>` (evaluation
 # returns, the IQM curves) with the options given after the sweep's name, then copies its figures and
-# tables (PNG, Markdown, numeric CSV) into docs/results/<sweep>/. The README beside them, with the
-# command, commit, machine and date, is written by hand.
+# tables (PNG, Markdown, numeric CSV) into docs/results/<sweep>/, without the report's index (it links
+# the PDF and LaTeX copies). The README beside them, with the command, commit, machine and date, is
+# written by hand.
 #
 #   scripts/study_docs.sh select --results-dir /work/studies/results --main madpo --baselines happo
 set -euo pipefail
@@ -19,7 +20,7 @@ mkdir -p "$OUT"
 shopt -s nullglob
 for f in "$REPORTS/$SWEEP"/*.png "$REPORTS/$SWEEP"/*.md "$REPORTS/$SWEEP"/*.csv; do
   name=$(basename "$f")
-  [[ $name == index.md ]] && name=report.md
+  [[ $name == index.md ]] && continue  # it links the PDF and LaTeX copies, which the docs do not keep
   cp "$f" "$OUT/$name"
 done
 echo "study_docs: copied the report of $SWEEP into $OUT/"
