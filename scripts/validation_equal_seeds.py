@@ -44,9 +44,8 @@ def main() -> None:
     for name, side in finals.items():
         block = np.stack([normalize(t, np.array([side[t][s] for s in seeds], dtype=float)) for t in TASKS], 1)
         est = stats.interval_estimate(block, stats.iqm, args.reps, args.seed)
-        print(
-            f"{name}: IQM {float(est.point):.3f} [{float(est.low):.3f}, {float(est.high):.3f}] ({block.size} runs)"
-        )
+        interval = f"{float(est.point):.3f} [{float(est.low):.3f}, {float(est.high):.3f}]"
+        print(f"{name}: IQM {interval} ({block.size} runs)")
 
 
 if __name__ == "__main__":
