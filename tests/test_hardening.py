@@ -19,6 +19,7 @@ from typing import Any
 import hardening_fakes
 import pytest
 from fake_vec_env import make_fake_vec_env
+from test_local_executor import prepare, write_sweep
 from test_runner_fakes import executions, fake_train
 from typer.testing import CliRunner
 
@@ -41,21 +42,6 @@ TINY = [
     "budget.total_steps=300",
     "log.checkpoint_every=1",
 ]
-
-
-def write_sweep(tmp_path: Path, seeds: int = 2, total_steps: int = 300) -> Path:
-    path = tmp_path / "fake.yaml"
-    path.write_text(
-        "name: fake\nbudget: smoke\nalgorithms: [happo]\nscenarios: [HalfCheetah-6x1]\n"
-        f"seeds: {seeds}\n"
-        f"overrides: {{train.n_envs: 2, train.rollout_steps: 50, budget.total_steps: {total_steps}}}\n"
-    )
-    return path
-
-
-def prepare(tmp_path: Path, seeds: int = 2) -> list[sweeps.CellPlan]:
-    spec = sweeps.load_sweep(write_sweep(tmp_path, seeds))
-    return sweeps.prepare(spec, sweeps.expand(spec), tmp_path / "results")
 
 
 def error_lines(output: str) -> list[str]:
