@@ -1,10 +1,11 @@
 """`madpo eval --video` frames per second: the original render settings beside today's, in one run.
 
 Trains a tiny HalfCheetah-6x1 run (its weights only need to move the robot), then plays one episode
-into an MP4 twice, with madpo.playback.ORIGINAL (the model's 4096 shadow map, x264's medium preset,
-torch on every core) and madpo.playback.FAST, at the default size (madpo.playback.VIDEO_SIZE). Prints
-frames/s of each and their ratio, where each one's time goes (rendering, handing frames to ffmpeg, the
-rest: policies, physics, encoding left at close), and how the rendered frames differ.
+into an MP4 three times at the default size (madpo.playback.VIDEO_SIZE): madpo.playback.ORIGINAL (shadows
+from the model's 4096 shadow map, x264's medium preset, torch on every core), madpo.playback.FAST (the
+default: no shadows) and madpo.playback.SHADOWED (`madpo eval --shadows`). Prints frames/s of each and
+their ratios to the original, where each one's time goes (rendering, handing frames to ffmpeg, the rest:
+policies, physics, encoding left at close), and how the rendered frames differ from the original's.
 
     .venv/bin/python benchmarks/bench_video.py [--steps 300] [--run-dir DIR]
 """
@@ -63,8 +64,8 @@ def play(run_dir: Path, video: Path, render: playback.RenderSettings) -> dict[st
     def capture(self: playback._VideoRecorder) -> None:
         t0 = time.perf_counter()
         self.renderer.update_scene(self.venv.datas[0], camera=self.camera)
-        if not self.reflection:
-            self.renderer.scene.flags[self.reflection_flag] = 0
+        for flag in self.flags_off:
+            self.renderer.scene.flags[flag] = 0
         pixels = np.asarray(self.renderer.render())
         t1 = time.perf_counter()
         self.writer.append_data(pixels)
@@ -105,7 +106,11 @@ def main() -> None:
         height, width = playback.VIDEO_SIZE
         print(f"madpo eval --video, one episode at {width}x{height}, MUJOCO_GL={os.environ['MUJOCO_GL']}")
         results = {}
-        for label, render in (("original", playback.ORIGINAL), ("today", playback.FAST)):
+        for label, render in (
+            ("original", playback.ORIGINAL),
+            ("today", playback.FAST),
+            ("shadows", playback.SHADOWED),
+        ):
             results[label] = r = play(run_dir, Path(tmp) / f"{label}.mp4", render)
             size = (Path(tmp) / f"{label}.mp4").stat().st_size
             print(
@@ -115,20 +120,24 @@ def main() -> None:
                 f"mp4 {size / 1e6:.2f} MB",
                 flush=True,
             )
-        old, new = results["original"], results["today"]
-        assert old["return"] == new["return"] and old["frames"] == new["frames"], "the episodes differ"
-        diffs = [
-            np.abs(a.astype(int) - b.astype(int)) for a, b in zip(old["samples"], new["samples"], strict=True)
-        ]
-        changed = np.mean([np.mean(d.max(axis=-1) > 0) for d in diffs])
-        print(
-            f"  ratio    {new['fps'] / old['fps']:.1f}x frames/s (same episode: return {new['return']:.2f})"
-        )
-        print(
-            f"  frames   {len(diffs)} sampled: {100 * changed:.1f}% of pixels differ, mean |diff| "
-            f"{np.mean([d.mean() for d in diffs]):.2f} of 255, max {max(int(d.max()) for d in diffs)} "
-            "(edges no longer anti-aliased, shadow edges from the smaller map, no reflection in the floor)"
-        )
+        old = results["original"]
+        for label, what in (
+            ("today", "no shadows, edges not anti-aliased, no reflection in the floor"),
+            ("shadows", "shadow edges from the smaller map, edges not anti-aliased, no reflection"),
+        ):
+            new = results[label]
+            assert old["return"] == new["return"] and old["frames"] == new["frames"], "the episodes differ"
+            diffs = [
+                np.abs(a.astype(int) - b.astype(int))
+                for a, b in zip(old["samples"], new["samples"], strict=True)
+            ]
+            changed = np.mean([np.mean(d.max(axis=-1) > 0) for d in diffs])
+            print(
+                f"  ratio    {label}: {new['fps'] / old['fps']:.1f}x the original's frames/s; "
+                f"{len(diffs)} frames sampled: {100 * changed:.1f}% of pixels differ, mean |diff| "
+                f"{np.mean([d.mean() for d in diffs]):.2f} of 255 ({what})"
+            )
+        print(f"  (the same episode each time: return {old['return']:.2f})")
 
 
 if __name__ == "__main__":

@@ -32,10 +32,12 @@ VIDEO_SIZE = (480, 640)  # height, width
 @dataclass(frozen=True)
 class RenderSettings:
     """How a video is rendered and encoded. Offscreen MuJoCo here is Mesa's software rasteriser, where a
-    frame's cost is mostly the shadow map (shadow_size squared pixels, drawn every frame) and the
-    multisampled scene; libx264 encodes in an ffmpeg process beside it, on the same cores."""
+    frame's cost is mostly filling pixels: the light's shadows (a pass over the scene into the shadow map
+    and a shadowed pass over every pixel: about half of a frame's time at FAST's other settings), the
+    model's 4096 shadow map and 4 samples per pixel; libx264 encodes in an ffmpeg process beside it."""
 
-    shadow_size: int | None = 1024  # the shadow map's side; None: the model's (4096 for the robots)
+    shadows: bool = False  # the light's shadows (`madpo eval --shadows`)
+    shadow_size: int | None = 1024  # the shadow map's side when shadows are on; None: the model's (4096)
     multisamples: int | None = (
         0  # the offscreen buffer's samples per pixel (0: no anti-aliasing); None: the model's (4)
     )
@@ -45,13 +47,20 @@ class RenderSettings:
 
 
 FAST = RenderSettings()
-# Before the settings: the model's 4096 shadow map and 4 samples per pixel, the floor's reflection, x264's
-# medium preset, torch on every core. FAST draws the same scene from the same camera with edges not
-# anti-aliased, shadow edges from a 1024 map and no mirror image of the robot in the floor
-# (benchmarks/bench_video.py prints both ways' frames per second and how the frames differ).
+# Before the settings: shadows from the model's 4096 shadow map, 4 samples per pixel, the floor's
+# reflection, x264's medium preset, torch on every core. FAST draws the same scene from the same camera
+# with no shadows, edges not anti-aliased and no mirror image of the robot in the floor; SHADOWED adds the
+# shadows back from a 1024 map (benchmarks/bench_video.py prints each one's frames per second and how
+# their frames differ).
 ORIGINAL = RenderSettings(
-    shadow_size=None, multisamples=None, reflection=True, x264_preset=None, single_thread_torch=False
+    shadows=True,
+    shadow_size=None,
+    multisamples=None,
+    reflection=True,
+    x264_preset=None,
+    single_thread_torch=False,
 )
+SHADOWED = RenderSettings(shadows=True)
 
 
 class PlaybackError(RuntimeError):
@@ -191,7 +200,15 @@ class _VideoRecorder:
         if (backend := render_backend.problem()) is not None:
             raise PlaybackError(backend)
         self.venv, self.frames = venv, 0
-        self.reflection, self.reflection_flag = render.reflection, mujoco.mjtRndFlag.mjRND_REFLECTION
+        # scene flags MuJoCo sets on at every update_scene, turned off after it
+        self.flags_off = [
+            flag
+            for flag, on in (
+                (mujoco.mjtRndFlag.mjRND_REFLECTION, render.reflection),
+                (mujoco.mjtRndFlag.mjRND_SHADOW, render.shadows),
+            )
+            if not on
+        ]
         self.on_frame, self.most_frames = on_frame, most_frames
         model = venv.model
         shadow_size, samples = int(model.vis.quality.shadowsize), int(model.vis.quality.offsamples)
@@ -231,8 +248,8 @@ class _VideoRecorder:
 
     def capture(self) -> None:
         self.renderer.update_scene(self.venv.datas[0], camera=self.camera)
-        if not self.reflection:
-            self.renderer.scene.flags[self.reflection_flag] = 0
+        for flag in self.flags_off:
+            self.renderer.scene.flags[flag] = 0
         try:
             self.writer.append_data(np.asarray(self.renderer.render()))
         except OSError as exc:  # ffmpeg stopped (a full disk, a vanished directory): its first line only

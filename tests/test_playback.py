@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,17 @@ def test_eval_renders_a_video_of_real_frames(tmp_path: Path) -> None:
     assert frames.shape == (25, 480, 640, 3)
     assert all(frame.std() > 20 for frame in frames)  # a floor, a sky and a robot, not one flat colour
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the robot moved
+    # --shadows draws the same frames with the robot's shadow on the floor: some pixels much darker,
+    # none much lighter
+    shadowed = tmp_path / "shadowed.mp4"
+    played = run_madpo(
+        ["eval", str(run_dir), "--episodes", "1", "--video", str(shadowed), "--shadows"], env=env
+    )
+    assert played.returncode == 0, played.stderr
+    darker = frames[0].astype(int) - next(iter(imageio.get_reader(shadowed))).astype(int)
+    # (both videos are lossy: a few pixels differ either way at edges, the shadow only one way)
+    darkened, lightened = (darker.max(axis=-1) > 40).sum(), (darker.min(axis=-1) < -40).sum()
+    assert darkened > 500 and lightened < darkened / 10
     # a video path that cannot be written is one line naming it, not ffmpeg's command line
     for unwritable in ("/proc/x.mp4", str(tmp_path / "episode.mp4" / "inside.mp4")):
         refused = run_madpo(["eval", str(run_dir), "--episodes", "1", "--video", unwritable], env=env)
@@ -129,7 +141,8 @@ def test_video_progress_off_a_terminal_is_plain_lines(
 
 
 def test_the_fast_render_settings_change_only_the_renderer() -> None:
-    from madpo.playback import FAST, ORIGINAL
+    from madpo.playback import FAST, ORIGINAL, SHADOWED
 
-    assert ORIGINAL.shadow_size is None and ORIGINAL.multisamples is None and ORIGINAL.reflection
-    assert not FAST.reflection and FAST.shadow_size == 1024 and FAST.multisamples == 0
+    assert ORIGINAL.shadows and ORIGINAL.shadow_size is None and ORIGINAL.multisamples is None
+    assert ORIGINAL.reflection and not FAST.reflection and not FAST.shadows and FAST.multisamples == 0
+    assert replace(FAST, shadows=True) == SHADOWED  # the shadows are the only difference

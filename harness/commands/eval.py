@@ -38,20 +38,35 @@ def eval_run(
     video: Annotated[
         Path | None, typer.Option(help="Render copy 0's episodes into this MP4 (MuJoCo offscreen, EGL)")
     ] = None,
+    shadows: Annotated[
+        bool,
+        typer.Option(
+            "--shadows",
+            help="Draw the light's shadows in the video (off by default: on software OpenGL they halve "
+            "the frame rate)",
+        ),
+    ] = False,
 ) -> None:
     """Play deterministic episodes (each agent's mean action) with a run's policies; print their returns."""
     if video is not None:
         _choose_offscreen_backend()
-    from madpo.playback import PlaybackError, evaluate_run  # torch and MuJoCo only for this command
+    from madpo.playback import FAST, SHADOWED, PlaybackError, evaluate_run  # torch, MuJoCo: only here
 
     if not run_dir.is_dir():
         fail(f"{run_dir}: not a directory; give a run directory (made by madpo train or a sweep)")
     if video is not None and video.suffix.lower() != ".mp4":
         fail(f"--video {video}: give a file name ending in .mp4")
+    if shadows and video is None:
+        fail("--shadows: only with --video FILE.mp4 (it is how the video is drawn)")
     try:
         with _FrameProgress(video) as on_frame:
             played = evaluate_run(
-                run_dir, iteration=checkpoint, episodes=episodes, video=video, on_frame=on_frame
+                run_dir,
+                iteration=checkpoint,
+                episodes=episodes,
+                video=video,
+                on_frame=on_frame,
+                render=SHADOWED if shadows else FAST,
             )
     except PlaybackError as exc:
         fail(str(exc))
