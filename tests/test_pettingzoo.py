@@ -109,6 +109,13 @@ def test_multiwalker_trains_for_a_smoke_budget(tmp_path: Path) -> None:
     assert sink.records[TOPIC_EPISODE]
     assert (tmp_path / "checkpoint.pt").exists()
     assert cfg.env.kwargs.n_walkers == 2
+    # multiwalker pickles by rebuilding itself unreset (gymnasium's EzPickle), so its checkpoint cannot
+    # bring the copies back: resuming is one line naming the checkpoint, not a crash at the next step
+    from madpo.train import TrainingError, train_run
+
+    with pytest.raises(TrainingError, match="did not survive pickling") as info:
+        train_run(cfg, tmp_path, MemorySink())
+    assert str(tmp_path / "checkpoint.pt") in str(info.value) and "\n" not in str(info.value)
 
 
 def test_multiwalker_episodes_end_by_termination_and_by_time_limit() -> None:
@@ -168,6 +175,9 @@ class _NoState:
     def state(self):
         raise NotImplementedError
 
+    def close(self) -> None:
+        pass
+
     def reset(self, seed=None, options=None):
         self.agents, self.t = list(self.possible_agents), 0
         return {a: np.full(3, i, np.float32) for i, a in enumerate(self.agents)}, {}
@@ -207,6 +217,33 @@ def test_without_state_the_state_is_the_observations_joined_and_rewards_averaged
         assert last.state.tolist() == [[0, 0, 0, 1, 1, 1]] * 2  # the next episode's
     finally:
         venv.close()
+
+
+def test_a_checkpoint_brings_back_copies_whose_pickle_holds_their_state() -> None:
+    """A plain env pickles as it is: restored into another vector env, it steps on from where it was.
+    gymnasium-robotics' MaMuJoCo unpickles as a fresh env (EzPickle), so its state is not kept."""
+    config = {"factory": FAKE, "kwargs": {}}
+    running, restored = (make_vec_env("pettingzoo", 2, "local", env_config=config) for _ in range(2))
+    actions = [np.full((2, 2), 0.25, np.float32), np.full((2, 2), 0.75, np.float32)]
+    try:
+        running.reset()
+        running.step(actions)
+        restored.set_state(running.get_state())
+        assert restored.step(actions).state.tolist() == running.step(actions).state.tolist()
+        assert running.step(actions).terminated.all()  # the third step of the saved episodes
+    finally:
+        running.close()
+        restored.close()
+    mamujoco = make_vec_env("pettingzoo", 1, "local", env_config=GYMNASIUM_ROBOTICS)
+    try:
+        mamujoco.reset()
+        mamujoco.step([np.zeros((1, 1), np.float32)] * 6)
+        saved = mamujoco.get_state()
+        assert saved["envs"] is None
+        with pytest.raises(ValueError, match="did not survive pickling"):
+            mamujoco.set_state(saved)
+    finally:
+        mamujoco.close()
 
 
 @pytest.mark.parametrize(

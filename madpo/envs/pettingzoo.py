@@ -24,8 +24,9 @@ What the trainer sees:
 
 Seeding as the native vector envs: copy i is reset with seed copy_seeds[i] (drawn from one
 SeedSequence(seed)) the first time, and without a seed afterwards, so it continues its own generator.
-A checkpoint pickles the copies when they can be pickled; when they cannot, training goes on but the run
-cannot resume from its checkpoint.
+A checkpoint pickles the copies when their pickle brings them back as they are (same agents, same state());
+many envs pickle by rebuilding themselves unreset (gymnasium's EzPickle: the Box2D and MuJoCo ones), and
+then training goes on but the run cannot resume from its checkpoint (one line says so).
 """
 
 from __future__ import annotations
@@ -381,6 +382,8 @@ class PettingZooVecEnv:
         """The copies (pickled, or None when they cannot be), counters and the current observations."""
         try:
             envs = pickle.dumps(self.envs)
+            if not self._restores(pickle.loads(envs)):
+                envs = None
         except Exception:
             envs = None
         return {
@@ -396,6 +399,17 @@ class PettingZooVecEnv:
             "needs_reset": self._needs_reset,
         }
 
+    def _restores(self, copies: list[Any]) -> bool:
+        """Whether unpickled copies hold the state of the running ones. Many envs pickle by rebuilding
+        themselves from their constructor's arguments (gymnasium's EzPickle: the Box2D and MuJoCo envs),
+        which gives a fresh env that has not been reset: its agents (and its state) differ."""
+        for running, copy in zip(self.envs, copies, strict=True):
+            if list(copy.agents) != list(running.agents):
+                return False
+            if self.has_state and not np.array_equal(copy.state(), running.state()):
+                return False
+        return True
+
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore what get_state returned; ValueError (one line) when it cannot be."""
         if state.get("name") != self.name or state.get("n_envs") != self.n_envs:
@@ -405,8 +419,9 @@ class PettingZooVecEnv:
             )
         if state.get("envs") is None:
             raise ValueError(
-                f"{self.label}: its copies could not be pickled when the checkpoint was written, so the "
-                "run cannot resume; start it in a new run directory"
+                f"{self.label}: its copies did not survive pickling when the checkpoint was written (not "
+                "picklable, or unpickled as fresh envs), so the run cannot resume; start it in a new run "
+                "directory"
             )
         envs = pickle.loads(state["envs"])
         for env in self.envs:
