@@ -1,0 +1,74 @@
+"""Apply sweeps/select.yaml's pre-registered rule to the selection report's table_run_scores.csv.
+
+The rule (written in the sweep file before any cell ran): the chosen arm is the MADPO arm with the highest
+IQM over its 9 runs (3 scenarios x 3 seeds) of the reference-normalised final evaluation return; ties go
+to the arm with the higher mean. The HAPPO arms (HAPPO, and MADPO with incentive=none) are ranked beside
+them for reading, never chosen. The IQM is rliable's (`metrics.aggregate_iqm`: scipy's 25 % trimmed mean),
+the one the report's aggregates table uses.
+
+    .venv/bin/python scripts/apply_select_rule.py docs/results/select/table_run_scores.csv
+
+Exits 1, naming the arms, when an arm has fewer runs than the rule needs (a selection not yet finished).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+from rliable import metrics
+
+RUNS_PER_ARM = 9  # 3 scenarios x 3 seeds
+NOT_CANDIDATES = ("HAPPO", "MADPO incentive=none")  # the two HAPPO arms: read beside, never chosen
+
+
+def arm_scores(table: Path) -> dict[str, list[float]]:
+    """Each arm's normalised final scores of finished runs."""
+    scores: dict[str, list[float]] = {}
+    with table.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            if row["finished"] == "True" and row["normalised"] not in ("", "nan"):
+                scores.setdefault(row["arm"], []).append(float(row["normalised"]))
+    return scores
+
+
+def rank(scores: dict[str, list[float]]) -> list[tuple[str, float, float, int]]:
+    """(arm, IQM, mean, runs), best first by IQM then mean."""
+    rows = [
+        (arm, float(metrics.aggregate_iqm(np.asarray(s))), float(np.mean(s)), len(s))
+        for arm, s in scores.items()
+    ]
+    return sorted(rows, key=lambda row: (-row[1], -row[2]))
+
+
+def choose(ranked: list[tuple[str, float, float, int]]) -> str:
+    """The rule's arm: the first MADPO candidate of the ranking."""
+    return next(arm for arm, *_ in ranked if arm not in NOT_CANDIDATES)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("table", type=Path, help="the selection report's table_run_scores.csv")
+    args = parser.parse_args(argv)
+    scores = arm_scores(args.table)
+    short = {arm: len(s) for arm, s in scores.items() if len(s) < RUNS_PER_ARM}
+    if short or not scores:
+        listed = ", ".join(f"{arm} ({n})" for arm, n in short.items()) or "none"
+        print(f"{args.table}: the rule needs {RUNS_PER_ARM} finished runs of every arm; short: {listed}")
+        return 1
+    ranked = rank(scores)
+    print("| arm | runs | IQM | mean | |")
+    print("|---|---|---|---|---|")
+    chosen = choose(ranked)
+    for arm, iqm, mean, runs in ranked:
+        mark = "chosen" if arm == chosen else ("not a candidate" if arm in NOT_CANDIDATES else "")
+        print(f"| {arm} | {runs} | {iqm:.4f} | {mean:.4f} | {mark} |")
+    print(f"\nchosen: {chosen}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
