@@ -6,7 +6,8 @@ to the arm with the higher mean. The HAPPO arms (HAPPO, and MADPO with incentive
 them for reading, never chosen. The IQM is rliable's (`metrics.aggregate_iqm`: scipy's 25 % trimmed mean),
 the one the report's aggregates table uses.
 
-    .venv/bin/python scripts/apply_select_rule.py docs/results/select/table_run_scores.csv
+    .venv/bin/python scripts/apply_select_rule.py docs/results/select/table_run_scores.csv \
+        --csv docs/results/select/selection_rule.csv
 
 Exits 1, naming the arms, when an arm has fewer runs than the rule needs (a selection not yet finished).
 """
@@ -52,6 +53,7 @@ def choose(ranked: list[tuple[str, float, float, int]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("table", type=Path, help="the selection report's table_run_scores.csv")
+    parser.add_argument("--csv", type=Path, help="also write the ranking here (arm, runs, iqm, mean, role)")
     args = parser.parse_args(argv)
     scores = arm_scores(args.table)
     short = {arm: len(s) for arm, s in scores.items() if len(s) < RUNS_PER_ARM}
@@ -63,10 +65,20 @@ def main(argv: list[str] | None = None) -> int:
     print("| arm | runs | IQM | mean | |")
     print("|---|---|---|---|---|")
     chosen = choose(ranked)
+    roles = {
+        arm: "chosen" if arm == chosen else "not a candidate" if arm in NOT_CANDIDATES else "candidate"
+        for arm, *_ in ranked
+    }
     for arm, iqm, mean, runs in ranked:
-        mark = "chosen" if arm == chosen else ("not a candidate" if arm in NOT_CANDIDATES else "")
+        mark = "" if roles[arm] == "candidate" else roles[arm]
         print(f"| {arm} | {runs} | {iqm:.4f} | {mean:.4f} | {mark} |")
     print(f"\nchosen: {chosen}")
+    if args.csv is not None:
+        with args.csv.open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["arm", "runs", "iqm", "mean", "role"])
+            for arm, iqm, mean, runs in ranked:
+                writer.writerow([arm, runs, f"{iqm:.6g}", f"{mean:.6g}", roles[arm]])
     return 0
 
 

@@ -21,8 +21,8 @@ def write_table(path: Path, arms: dict[str, list[float]]) -> Path:
     return path
 
 
-def run(table: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), str(table)], capture_output=True, text=True)
+def run(table: Path, *more: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), str(table), *more], capture_output=True, text=True)
 
 
 def test_the_highest_iqm_madpo_arm_is_chosen_never_a_happo_arm(tmp_path: Path) -> None:
@@ -34,9 +34,15 @@ def test_the_highest_iqm_madpo_arm_is_chosen_never_a_happo_arm(tmp_path: Path) -
         "HAPPO": [0.9] * 9,
         "MADPO incentive=none": [0.8] * 9,
     }
-    out = run(write_table(tmp_path / "t.csv", arms))
+    out = run(write_table(tmp_path / "t.csv", arms), "--csv", str(tmp_path / "rule.csv"))
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip().endswith("chosen: MADPO a")
+    with (tmp_path / "rule.csv").open(newline="") as handle:
+        written = {row["arm"]: row for row in csv.DictReader(handle)}
+    assert written["MADPO a"]["role"] == "chosen" and written["HAPPO"]["role"] == "not a candidate"
+    assert (
+        float(written["MADPO b"]["iqm"]) == 0.4 and abs(float(written["MADPO b"]["mean"]) - 12.2 / 9) < 1e-5
+    )
     lines = [line for line in out.stdout.splitlines() if line.startswith("| ") and "IQM" not in line]
     assert [line.split(" | ")[0][2:] for line in lines] == [
         "HAPPO",
