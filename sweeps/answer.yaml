@@ -10,8 +10,10 @@
 #   control for MADPO's entropy 0;
 # - madpo_table2: MADPO at Table 2's lambda and sigma (sigma 1e3-2e3: numerically HAPPO without entropy);
 # - madpo_chosen: the one MADPO arm that sweeps/select.yaml's pre-registered rule picked on seeds
-#   101-103 (docs/results/select/README.md). It is added here once the selection has finished, and not
-#   before: the study must not be tuned on its own seeds.
+#   101-103 (docs/results/select/README.md), added here after all 72 selection cells had finished and
+#   before any cell of this study ran: the term's gradient held at rho = 0.03 times the surrogate's
+#   (algo.incentive_target), state kernels of width 3, action kernels of width 1 (selection IQM 0.360,
+#   against HAPPO's 0.286 and HAPPO without entropy's 0.266 on the held-out seeds).
 #
 # 6 scenarios x 8 seeds x 4 arms = 192 cells, seed by seed, so a study cut short has the same seeds of
 # every arm; if it cannot finish, scenarios are cut, never seeds below 8. Run with
@@ -31,5 +33,12 @@ grids:
       algo.incentive: none
   - name: madpo_table2
     algorithms: [madpo]
+  - name: madpo_chosen
+    algorithms: [madpo]
+    overrides:
+      algo.sigma: 1.0
+      algo.state_sigma: 3.0
+      algo.action_sigma: 1.0
+      algo.incentive_target: 0.03
 executor:
   workers: 2
