@@ -33,7 +33,7 @@ VIDEO_SIZE = (480, 640)  # height, width
 class RenderSettings:
     """How a video is rendered and encoded. Offscreen MuJoCo here is Mesa's software rasteriser, where a
     frame's cost is mostly filling pixels: the light's shadows (a pass over the scene into the shadow map
-    and a shadowed pass over every pixel: about half of a frame's time at FAST's other settings), the
+    and a shadowed pass over every pixel: about half of the render's time at FAST's other settings), the
     model's 4096 shadow map and 4 samples per pixel; libx264 encodes in an ffmpeg process beside it."""
 
     shadows: bool = False  # the light's shadows (`madpo eval --shadows`)
@@ -200,7 +200,7 @@ class _VideoRecorder:
         if (backend := render_backend.problem()) is not None:
             raise PlaybackError(backend)
         self.venv, self.frames = venv, 0
-        # scene flags MuJoCo sets on at every update_scene, turned off after it
+        # scene flags turned off for every frame, after update_scene has filled the scene
         self.flags_off = [
             flag
             for flag, on in (

@@ -220,10 +220,11 @@ def train_run(
             start = payload["next_iteration"]
             algo.load_state_dict(payload["algo"])
             collector.load_state_dict(payload["collector"])
-            try:
-                venv.set_state(payload["env"])
-            except ValueError as exc:  # the saved env state cannot be restored: one line, nothing touched
-                raise TrainingError(f"{ckpt_path}: {exc}") from None
+            if start < iterations_for(cfg):  # a finished run steps no env: its copies need not come back
+                try:
+                    venv.set_state(payload["env"])
+                except ValueError as exc:  # the saved env state cannot be restored: one line
+                    raise TrainingError(f"{ckpt_path}: {exc}") from None
             random.setstate(payload["python_rng"])
             np.random.set_state(payload["numpy_rng"])
             torch.set_rng_state(payload["torch_rng"])

@@ -26,14 +26,25 @@ RUNS_PER_ARM = 9  # 3 scenarios x 3 seeds
 NOT_CANDIDATES = ("HAPPO", "MADPO incentive=none")  # the two HAPPO arms: read beside, never chosen
 
 
-def arm_scores(table: Path) -> dict[str, list[float]]:
-    """Each arm's normalised final scores of finished runs."""
+def arm_scores(table: Path) -> tuple[dict[str, list[float]], list[str]]:
+    """Each arm's normalised final scores of finished runs, and what keeps the rule from applying: a
+    finished run without a final score, or two runs of one arm on one task and seed."""
     scores: dict[str, list[float]] = {}
+    seen: set[tuple[str, str, str]] = set()
+    problems: list[str] = []
     with table.open(newline="") as handle:
         for row in csv.DictReader(handle):
-            if row["finished"] == "True" and row["normalised"] not in ("", "nan"):
-                scores.setdefault(row["arm"], []).append(float(row["normalised"]))
-    return scores
+            if row["finished"] != "True":
+                continue
+            key = (row["arm"], row["task"], row["seed"])
+            if key in seen:
+                problems.append(f"{row['arm']}: two runs of {row['task']} seed {row['seed']}")
+            seen.add(key)
+            if row["normalised"] in ("", "nan"):
+                problems.append(f"{row['arm']}: {row['task']} seed {row['seed']} has no final score")
+                continue
+            scores.setdefault(row["arm"], []).append(float(row["normalised"]))
+    return scores, problems
 
 
 def rank(scores: dict[str, list[float]]) -> list[tuple[str, float, float, int]]:
@@ -55,11 +66,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("table", type=Path, help="the selection report's table_run_scores.csv")
     parser.add_argument("--csv", type=Path, help="also write the ranking here (arm, runs, iqm, mean, role)")
     args = parser.parse_args(argv)
-    scores = arm_scores(args.table)
-    short = {arm: len(s) for arm, s in scores.items() if len(s) < RUNS_PER_ARM}
+    scores, problems = arm_scores(args.table)
+    if problems:
+        print(f"{args.table}: the rule cannot apply: {'; '.join(problems)}")
+        return 1
+    short = {arm: len(s) for arm, s in scores.items() if len(s) != RUNS_PER_ARM}
     if short or not scores:
         listed = ", ".join(f"{arm} ({n})" for arm, n in short.items()) or "none"
-        print(f"{args.table}: the rule needs {RUNS_PER_ARM} finished runs of every arm; short: {listed}")
+        print(f"{args.table}: the rule needs {RUNS_PER_ARM} finished runs of every arm; not so: {listed}")
         return 1
     ranked = rank(scores)
     print("| arm | runs | IQM | mean | |")

@@ -12,7 +12,7 @@
 # - madpo_chosen: the one MADPO arm that sweeps/select.yaml's pre-registered rule picked on seeds
 #   101-103 (docs/results/select/README.md), added here after all 72 selection cells had finished and
 #   before any cell of this study ran: the term's gradient held at rho = 0.03 times the surrogate's
-#   (algo.incentive_target), state kernels of width 3, action kernels of width 1 (selection IQM 0.360,
+#   (algo.incentive_target), state kernels of width 3, action kernels of width 1 (selection IQM 0.359,
 #   against HAPPO's 0.286 and HAPPO without entropy's 0.266 on the held-out seeds).
 #
 # 6 scenarios x 8 seeds x 4 arms = 192 cells, seed by seed, so a study cut short has the same seeds of

@@ -61,3 +61,15 @@ def test_a_tie_in_iqm_goes_to_the_higher_mean(tmp_path: Path) -> None:
 def test_an_unfinished_selection_is_refused_naming_the_short_arms(tmp_path: Path) -> None:
     out = run(write_table(tmp_path / "t.csv", {"MADPO a": [0.5] * 9, "MADPO b": [0.5] * 4}))
     assert out.returncode == 1 and "MADPO b (4)" in out.stdout and "MADPO a" not in out.stdout
+
+
+def test_a_run_without_a_score_or_counted_twice_is_named(tmp_path: Path) -> None:
+    table = write_table(tmp_path / "t.csv", {"MADPO a": [0.5] * 9})
+    with table.open("a", newline="") as handle:
+        csv.writer(handle).writerow(["MADPO a", "T0", 101, "again", True, 50.0, 0.5])
+        csv.writer(handle).writerow(["MADPO c", "T1", 102, "c1", True, "nan", "nan"])
+    out = run(table)
+    assert out.returncode == 1, out.stdout
+    assert (
+        "MADPO a: two runs of T0 seed 101" in out.stdout and "MADPO c: T1 seed 102 has no final" in out.stdout
+    )

@@ -75,11 +75,18 @@ def test_mamujoco_through_the_adapter_equals_the_native_scenario(factory: dict, 
         native.close()
 
 
-def _multiwalker(tmp_path: Path, *more: str) -> tuple:
-    pytest.importorskip("Box2D", reason="PettingZoo's SISL envs need pettingzoo[sisl]")
+def _multiwalker(tmp_path: Path, *more: str, on_progress=None) -> tuple:
     from madpo.train import train_run
 
-    cfg = compose_config(
+    cfg = _multiwalker_config(*more)
+    sink = MemorySink()
+    summary = train_run(cfg, tmp_path, sink, on_progress=on_progress)
+    return cfg, sink, summary
+
+
+def _multiwalker_config(*more: str):
+    pytest.importorskip("Box2D", reason="PettingZoo's SISL envs need pettingzoo[sisl]")
+    return compose_config(
         [
             "algo=happo",
             "env=pettingzoo",
@@ -93,9 +100,6 @@ def _multiwalker(tmp_path: Path, *more: str) -> tuple:
             *more,
         ]
     )
-    sink = MemorySink()
-    summary = train_run(cfg, tmp_path, sink)
-    return cfg, sink, summary
 
 
 def test_multiwalker_trains_for_a_smoke_budget(tmp_path: Path) -> None:
@@ -109,10 +113,25 @@ def test_multiwalker_trains_for_a_smoke_budget(tmp_path: Path) -> None:
     assert sink.records[TOPIC_EPISODE]
     assert (tmp_path / "checkpoint.pt").exists()
     assert cfg.env.kwargs.n_walkers == 2
-    # multiwalker pickles by rebuilding itself unreset (gymnasium's EzPickle), so its checkpoint cannot
-    # bring the copies back: resuming is one line naming the checkpoint, not a crash at the next step
+    # a finished run steps no env again: run again, it returns its summary
+    from madpo.train import train_run
+
+    assert train_run(cfg, tmp_path, MemorySink())["env_steps"] == 1200
+
+
+def test_a_stopped_run_whose_env_does_not_survive_pickling_is_refused_in_one_line(tmp_path: Path) -> None:
+    """multiwalker pickles by rebuilding itself unreset (gymnasium's EzPickle), so its checkpoint cannot
+    bring the copies back: resuming a run stopped part-way is one line naming the checkpoint, not a
+    crash at the next step."""
     from madpo.train import TrainingError, train_run
 
+    def stop_after_two(info: dict) -> None:
+        if info["env_steps"] >= 600:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _multiwalker(tmp_path, on_progress=stop_after_two)
+    cfg = _multiwalker_config()
     with pytest.raises(TrainingError, match="did not survive pickling") as info:
         train_run(cfg, tmp_path, MemorySink())
     assert str(tmp_path / "checkpoint.pt") in str(info.value) and "\n" not in str(info.value)

@@ -145,4 +145,10 @@ def test_the_fast_render_settings_change_only_the_renderer() -> None:
 
     assert ORIGINAL.shadows and ORIGINAL.shadow_size is None and ORIGINAL.multisamples is None
     assert ORIGINAL.reflection and not FAST.reflection and not FAST.shadows and FAST.multisamples == 0
-    assert replace(FAST, shadows=True) == SHADOWED  # the shadows are the only difference
+    assert replace(FAST, shadows=True) == SHADOWED  # --shadows changes nothing else
+
+
+def test_shadows_without_a_video_is_one_line(tmp_path: Path) -> None:
+    refused = run_madpo(["eval", str(tmp_path), "--shadows"])
+    lines = refused.stderr.strip().splitlines()
+    assert refused.returncode != 0 and len(lines) == 1 and "--shadows: only with --video" in lines[0]

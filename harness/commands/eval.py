@@ -42,8 +42,8 @@ def eval_run(
         bool,
         typer.Option(
             "--shadows",
-            help="Draw the light's shadows in the video (off by default: on software OpenGL they halve "
-            "the frame rate)",
+            help="Draw the light's shadows in the video (off by default: on software OpenGL they cost "
+            "about 35-40 % of the frame rate)",
         ),
     ] = False,
 ) -> None:

@@ -176,6 +176,7 @@ class PettingZooVecEnv:
             raise
         self.seed(check_int("seed", seed, 0))
         self._needs_reset = True
+        self._pickle_restores: bool | None = None  # whether a pickle of the copies brings them back (unknown)
 
     # ---- construction -----------------------------------------------------------------------------------
     def _build(self, make_env: Callable[[], Any]) -> Any:
@@ -380,12 +381,15 @@ class PettingZooVecEnv:
     # ---- checkpoints ------------------------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
         """The copies (pickled, or None when they cannot be), counters and the current observations."""
-        try:
-            envs = pickle.dumps(self.envs)
-            if not self._restores(pickle.loads(envs)):
+        envs = None
+        if self._pickle_restores is not False:  # once found not to, an env's pickle never will
+            try:
+                envs = pickle.dumps(self.envs)
+                self._pickle_restores = self._restores(pickle.loads(envs))
+            except Exception:
+                self._pickle_restores = False
+            if not self._pickle_restores:
                 envs = None
-        except Exception:
-            envs = None
         return {
             "name": self.name,
             "n_envs": self.n_envs,
@@ -403,12 +407,19 @@ class PettingZooVecEnv:
         """Whether unpickled copies hold the state of the running ones. Many envs pickle by rebuilding
         themselves from their constructor's arguments (gymnasium's EzPickle: the Box2D and MuJoCo envs),
         which gives a fresh env that has not been reset: its agents (and its state) differ."""
-        for running, copy in zip(self.envs, copies, strict=True):
-            if list(copy.agents) != list(running.agents):
-                return False
-            if self.has_state and not np.array_equal(copy.state(), running.state()):
-                return False
-        return True
+        try:
+            for running, copy in zip(self.envs, copies, strict=True):
+                if list(copy.agents) != list(running.agents):
+                    return False
+                if self.has_state and not np.array_equal(
+                    np.asarray(copy.state(), float), np.asarray(running.state(), float), equal_nan=True
+                ):
+                    return False
+            return True
+        finally:
+            for copy in copies:
+                with contextlib.suppress(Exception):
+                    copy.close()
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore what get_state returned; ValueError (one line) when it cannot be."""
@@ -423,7 +434,12 @@ class PettingZooVecEnv:
                 "picklable, or unpickled as fresh envs), so the run cannot resume; start it in a new run "
                 "directory"
             )
-        envs = pickle.loads(state["envs"])
+        try:
+            envs = pickle.loads(state["envs"])
+        except Exception as exc:  # noqa: BLE001 -- a module gone, a damaged pickle: the same one line
+            raise ValueError(
+                f"{self.label}: its saved copies cannot be unpickled ({type(exc).__name__}: {exc})"[:300]
+            ) from None
         for env in self.envs:
             env.close()
         self.envs = envs
