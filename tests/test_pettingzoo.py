@@ -253,6 +253,17 @@ def test_a_checkpoint_brings_back_copies_whose_pickle_holds_their_state() -> Non
     finally:
         running.close()
         restored.close()
+    # a damaged pickle (here: one whose class is gone) is one line, and the running copies are kept
+    venv = make_vec_env("pettingzoo", 2, "local", env_config=config)
+    try:
+        venv.reset()
+        running_state = venv.get_state()
+        damaged = {**running_state, "envs": running_state["envs"].replace(b"_NoState", b"_Missing")}
+        with pytest.raises(ValueError, match="cannot be unpickled \\(AttributeError: ") as info:
+            venv.set_state(damaged)
+        assert "\n" not in str(info.value) and venv.step(actions).state.tolist() == [[1, 1, 1, 2, 2, 2]] * 2
+    finally:
+        venv.close()
     mamujoco = make_vec_env("pettingzoo", 1, "local", env_config=GYMNASIUM_ROBOTICS)
     try:
         mamujoco.reset()

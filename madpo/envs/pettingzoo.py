@@ -185,8 +185,7 @@ class PettingZooVecEnv:
         except ScenarioError:
             raise
         except Exception as exc:
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ScenarioError(f"{self.label}: the factory failed: {type(exc).__name__}: {reason}") from None
+            raise ScenarioError(f"{self.label}: the factory failed: {_first_line(exc)}") from None
         if hasattr(env, "agent_iter"):
             raise ScenarioError(
                 f"{self.label}: returned an AEC env; env={SCENARIO} needs a ParallelEnv (e.g. the module's "
@@ -384,12 +383,12 @@ class PettingZooVecEnv:
         envs = None
         if self._pickle_restores is not False:  # once found not to, an env's pickle never will
             try:
-                envs = pickle.dumps(self.envs)
-                self._pickle_restores = self._restores(pickle.loads(envs))
+                pickled = pickle.dumps(self.envs)
+                self._pickle_restores = self._restores(pickle.loads(pickled))
             except Exception:
                 self._pickle_restores = False
-            if not self._pickle_restores:
-                envs = None
+            if self._pickle_restores:
+                envs = pickled
         return {
             "name": self.name,
             "n_envs": self.n_envs,
@@ -438,7 +437,7 @@ class PettingZooVecEnv:
             envs = pickle.loads(state["envs"])
         except Exception as exc:  # noqa: BLE001 -- a module gone, a damaged pickle: the same one line
             raise ValueError(
-                f"{self.label}: its saved copies cannot be unpickled ({type(exc).__name__}: {exc})"[:300]
+                f"{self.label}: its saved copies cannot be unpickled ({_first_line(exc)})"
             ) from None
         for env in self.envs:
             env.close()
@@ -458,3 +457,9 @@ class PettingZooVecEnv:
                 env.close()
         self.envs = []
         self._needs_reset = True
+
+
+def _first_line(exc: Exception) -> str:
+    """An exception as one line of an error message: its type and its message's first line."""
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
