@@ -2,10 +2,11 @@
 
     .venv/bin/python scripts/validation_equal_seeds.py [--reps 2000] [--csv docs/validation/equal_seeds.csv]
 
-madpo's side: every run's final evaluation return in docs/validation/table_run_scores.csv, the table
-`scripts/validation_docs.sh` copies from `madpo report validation`. Arm "HAPPO" is the sweep's `table2`
-grid; the other HAPPO arms are its `harl_settings` grid (their labels name the settings, which differ per
-robot). HARL's side: the last evaluation of each seed in docs/validation/harl_reference.csv. Per robot, the
+Every side's runs come from docs/validation/table_run_scores.csv, the table `scripts/validation_docs.sh`
+copies from `madpo report validation`, so a run's final return has the report's one definition (its last
+evaluation). Arm "HAPPO" is the sweep's `table2` grid; "HARL HAPPO" is HARL's runs, drawn in from
+harl_reference.csv by validation_docs.sh's --reference; the other HAPPO arms are the sweep's
+`harl_settings` grid (their labels name the settings, which differ per robot). Per robot, the
 mean final return with a 95 % bootstrap CI over seeds; over both robots, the IQM of the reference-normalised
 scores (as the report normalises) with the report's stratified-bootstrap 95 % CI (harness.report.stats,
 tested equal to rliable's). The two code bases share no random draws, so seeds are matched by number only
@@ -28,22 +29,20 @@ from harness.report.normalize import reference_normalizer
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "validation"
 TASKS = ("HalfCheetah-6x1", "Walker2d-6x1")
 SIDES = ("madpo, Table 2 settings", "madpo, HARL's settings", "HARL")
+HARL_ARM = "HARL HAPPO"  # the label validation_docs.sh gives HARL's curves (--reference)
 
 
-def final_returns(run_scores: Path, harl_reference: Path) -> dict[str, dict[str, dict[int, float]]]:
-    """side -> task -> seed -> final evaluation return."""
-    madpo = pd.read_csv(run_scores)
-    madpo = madpo[madpo["finished"].astype(bool)]
-    harl = pd.read_csv(harl_reference).dropna(subset=["eval_return"])
-    harl = harl.sort_values("env_steps").groupby(["scenario", "seed"]).tail(1)
+def final_returns(run_scores: Path) -> dict[str, dict[str, dict[int, float]]]:
+    """side -> task -> seed -> final evaluation return, of the finished runs."""
+    runs = pd.read_csv(run_scores)
+    runs = runs[runs["finished"].astype(bool)]
     sides: dict[str, dict[str, dict[int, float]]] = {name: {t: {} for t in TASKS} for name in SIDES}
-    for row in madpo.to_dict("records"):
-        if row["task"] in TASKS and str(row["arm"]).startswith("HAPPO"):
-            side = SIDES[0] if row["arm"] == "HAPPO" else SIDES[1]
-            sides[side][row["task"]][int(row["seed"])] = float(row["final score"])
-    for row in harl.itertuples(index=False):
-        if row.scenario in TASKS:
-            sides[SIDES[2]][row.scenario][int(row.seed)] = float(row.eval_return)
+    for row in runs.to_dict("records"):
+        arm = str(row["arm"])
+        if row["task"] not in TASKS or not (arm.startswith("HAPPO") or arm == HARL_ARM):
+            continue
+        side = SIDES[2] if arm == HARL_ARM else SIDES[0] if arm == "HAPPO" else SIDES[1]
+        sides[side][row["task"]][int(row["seed"])] = float(row["final score"])
     return sides
 
 
@@ -52,13 +51,13 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--run-scores", type=Path, default=DOCS / "table_run_scores.csv")
-    parser.add_argument("--harl", type=Path, default=DOCS / "harl_reference.csv")
     parser.add_argument("--csv", type=Path, help="also write the rows printed here to this CSV")
     args = parser.parse_args()
-    for path in (args.run_scores, args.harl):
-        if not path.is_file():
-            sys.exit(f"validation_equal_seeds: {path} is missing (scripts/validation_docs.sh writes it)")
-    sides = final_returns(args.run_scores, args.harl)
+    if not args.run_scores.is_file():
+        sys.exit(
+            f"validation_equal_seeds: {args.run_scores} is missing (scripts/validation_docs.sh writes it)"
+        )
+    sides = final_returns(args.run_scores)
     seeds = sorted(set.intersection(*(set(side[t]) for side in sides.values() for t in TASKS)))
     if len(seeds) < 2:
         sys.exit(f"validation_equal_seeds: the three sides share {len(seeds)} seed(s) on both robots; need 2")

@@ -12,8 +12,8 @@ TASKS = ("HalfCheetah-6x1", "Walker2d-6x1")
 SETTINGS = {"HalfCheetah-6x1": "HAPPO train.hidden=[128, 128]", "Walker2d-6x1": "HAPPO train.clip=0.1"}
 
 
-def write_inputs(tmp_path: Path) -> tuple[Path, Path]:
-    scores, harl = tmp_path / "table_run_scores.csv", tmp_path / "harl_reference.csv"
+def write_scores(tmp_path: Path) -> Path:
+    scores = tmp_path / "table_run_scores.csv"
     with scores.open("w", newline="") as handle:
         out = csv.writer(handle)
         out.writerow(["arm", "task", "seed", "cell", "finished", "final score", "normalised"])
@@ -26,15 +26,9 @@ def write_inputs(tmp_path: Path) -> tuple[Path, Path]:
                     [SETTINGS[task], task, seed, f"b{task}{seed}", done, 2000.0 if done else "", 0.0]
                 )
             out.writerow(["MADPO σ=1", task, 1, f"m{task}", True, 9e9, 0.0])  # not a HAPPO arm: ignored
-    with harl.open("w", newline="") as handle:
-        out = csv.writer(handle)
-        out.writerow(["scenario", "seed", "env_steps", "train_return", "eval_return"])
-        for task in TASKS:
             for seed in range(1, 7):  # seed 6 only on HARL's side
-                out.writerow([task, seed, 500000, 1.0, 9e9])  # an earlier evaluation: not the last
-                out.writerow([task, seed, 1000000, 1.0, ""])  # a step without an evaluation
-                out.writerow([task, seed, 999000, 1.0, 3000.0])
-    return scores, harl
+                out.writerow(["HARL HAPPO", task, seed, f"reference/{task}/{seed}", True, 3000.0, 0.0])
+    return scores
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -42,9 +36,8 @@ def run(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_only_the_seeds_every_side_finished_count(tmp_path: Path) -> None:
-    scores, harl = write_inputs(tmp_path)
     table = tmp_path / "equal.csv"
-    out = run("--run-scores", str(scores), "--harl", str(harl), "--reps", "200", "--csv", str(table))
+    out = run("--run-scores", str(write_scores(tmp_path)), "--reps", "200", "--csv", str(table))
     assert out.returncode == 0, out.stdout + out.stderr
     assert "seeds every side has on both robots: [1, 2, 3, 4]" in out.stdout
     with table.open(newline="") as handle:
@@ -52,14 +45,13 @@ def test_only_the_seeds_every_side_finished_count(tmp_path: Path) -> None:
     table2 = rows[("madpo, Table 2 settings", "HalfCheetah-6x1", "mean final return")]
     assert float(table2["point"]) == 1002.5 and table2["runs"] == "4" and table2["seeds"] == "1 2 3 4"
     assert float(table2["low"]) >= 1001.0 and float(table2["high"]) <= 1004.0
-    # the HARL side's final score is the last evaluation, whatever came before it or after without one
+    # HARL's side is the report's "HARL HAPPO" arm, its final scores the report's
     assert float(rows[("HARL", "Walker2d-6x1", "mean final return")]["point"]) == 3000.0
     assert float(rows[("madpo, HARL's settings", "Walker2d-6x1", "mean final return")]["point"]) == 2000.0
     assert rows[("HARL", "both robots", "IQM normalised")]["runs"] == "8"
 
 
 def test_a_missing_input_is_one_line(tmp_path: Path) -> None:
-    scores, _ = write_inputs(tmp_path)
-    out = run("--run-scores", str(scores), "--harl", str(tmp_path / "nowhere.csv"))
+    out = run("--run-scores", str(tmp_path / "nowhere.csv"))
     assert out.returncode != 0 and out.stdout == ""
     assert out.stderr.strip().count("\n") == 0 and "nowhere.csv is missing" in out.stderr
