@@ -63,6 +63,15 @@ def sweep_command(
             "the sweep (offline, for `wandb sync`, when W&B cannot be reached)"
         ),
     ] = False,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            metavar="KEY=VALUES",
+            help="Run only the cells with one of these values of algo, env, grid or seed, e.g. "
+            "--only env=HalfCheetah-2x3,HalfCheetah-6x1 (repeat for several keys; every one must "
+            "match); the rest of the grid stays recorded and runs later",
+        ),
+    ] = None,
 ) -> None:
     """Run every cell of a sweep: done cells are skipped, interrupted ones resume from their checkpoint."""
     from harness import sweep as sweeps  # Hydra and the config tree: only for the commands that compose
@@ -75,11 +84,12 @@ def sweep_command(
     try:
         spec = sweeps.load_sweep(path, budget)
         cells = sweeps.expand(spec)
+        selected = sweeps.select_cells(cells, only) if only else cells
     except sweeps.SweepError as exc:
         fail(str(exc))
     root = sweeps.sweep_dir(results_dir, spec.name)
     if dry_run:
-        _print_grid(cells, root, rerun_failed)
+        _print_grid(selected, root, rerun_failed)
         return
     settings = dataclasses.replace(spec.executor, workers=workers or spec.executor.workers)
     if wandb:
@@ -101,9 +111,14 @@ def sweep_command(
         fail(str(exc))
     except OSError as exc:
         fail_unwritable(exc, root, "--results-dir")
+    if only:  # the whole grid is prepared and recorded; only the selection runs now
+        chosen = {cell.cell_id for cell in selected}
+        plans = [plan for plan in plans if plan.cell.cell_id in chosen]
     to_run = [plan for plan in plans if plan.action != "skip"]
     console.print(
-        f"sweep {spec.name}: {len(plans)} cells, {len(to_run)} to run "
+        f"sweep {spec.name}: {len(plans)} cells"
+        + (f" (--only: {len(plans)} of {len(cells)})" if only else "")
+        + f", {len(to_run)} to run "
         f"({sum(p.action == 'resume' for p in to_run)} resuming), results in {root}",
         markup=False,
         highlight=False,
@@ -144,7 +159,13 @@ def sweep_command(
         "" if results_dir == Path("results") else f" --results-dir {results_dir}"
     )
     # Exit 0 only when every cell is done; otherwise count what is not, with the reasons.
-    lines, code = sweep_outcome(read_snapshot(root), format_duration(time.monotonic() - started), report)
+    snapshot = read_snapshot(root)
+    if only:  # the exit code and the counts speak of the cells this call was asked to run
+        dirs = {plan.cell_dir.name for plan in plans}
+        snapshot = dataclasses.replace(snapshot, rows=[row for row in snapshot.rows if row.cell_id in dirs])
+    lines, code = sweep_outcome(snapshot, format_duration(time.monotonic() - started), report)
+    if only:
+        lines.append(f"--only ran {len(plans)} of the grid's {len(cells)} cells; the others are untouched")
     for line in lines:
         console.print(line, markup=False, highlight=False, soft_wrap=True)
     if code:
