@@ -27,6 +27,11 @@ done
 # madpo's and HARL's sides on the seeds all of them have (per robot and the IQM over both)
 reps=2000
 args=("$@")
-for i in "${!args[@]}"; do [[ ${args[$i]} == --reps ]] && reps=${args[$((i + 1))]:-2000}; done
+for i in "${!args[@]}"; do
+  case ${args[$i]} in
+    --reps) reps=${args[$((i + 1))]:-2000} ;;
+    --reps=*) reps=${args[$i]#--reps=} ;;
+  esac
+done
 "$(dirname "$MADPO")/python" scripts/validation_equal_seeds.py --reps "$reps" --csv "$OUT/equal_seeds.csv"
 echo "validation_docs: copied the report's figure and tables into $OUT/"
