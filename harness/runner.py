@@ -199,6 +199,7 @@ def _run_locked(
         host=socket.gethostname(),
         pid=os.getpid(),
     )
+    runstate.record_plugins(cell_dir)  # for madpo eval, which a config.yaml alone cannot tell
     train = train_fn or _default_train_fn()
     make_sink = sink_factory or _default_sink_factory()
     cell_metadata = {

@@ -58,6 +58,7 @@ STATE_FILE = "state.json"
 PROGRESS_FILE = "progress.json"
 LOCK_FILE = "lock"
 LOG_FILE = "run.mcap"
+PLUGINS_FILE = "plugins.json"  # the MADPO_PLUGINS a run was trained with (madpo/plugins.py)
 
 ID_HASH_CHARS = 12
 
@@ -286,6 +287,39 @@ def new_state(
         "started": None,
         "finished": None,
     }
+
+
+def record_plugins(run_dir: Path) -> None:
+    """Write the run's plugins.json when MADPO_PLUGINS is set: its entries, file paths made absolute, so
+    that `madpo eval` can load the same plugins later from any directory. Unset: nothing is written (a
+    run's scenario and algorithm then come from the package)."""
+    from madpo import plugins  # the standard library only
+
+    entries = [str(Path(e).resolve()) if plugins.is_path(e) else e for e in plugins.entries()]
+    if entries:
+        write_json_atomic(Path(run_dir) / PLUGINS_FILE, {plugins.ENV_VAR: entries, "cwd": os.getcwd()})
+
+
+def recorded_plugins(run_dir: Path) -> list[str]:
+    """The MADPO_PLUGINS entries a run recorded (record_plugins); [] when it recorded none. A damaged
+    plugins.json raises RunStateError, in one line naming it."""
+    from madpo import plugins
+
+    path = Path(run_dir) / PLUGINS_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return []
+    except (OSError, ValueError) as exc:
+        raise RunStateError(
+            f"{path}: unreadable ({exc}); delete it and set {plugins.ENV_VAR} by hand"
+        ) from None
+    entries = data.get(plugins.ENV_VAR) if isinstance(data, dict) else None
+    if not isinstance(entries, list) or not all(isinstance(e, str) and e for e in entries):
+        raise RunStateError(
+            f"{path}: {plugins.ENV_VAR} is not a list of entries; delete it and set it by hand"
+        )
+    return entries
 
 
 def read_progress(cell_dir: Path) -> dict[str, Any] | None:

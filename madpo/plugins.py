@@ -9,7 +9,8 @@ registry (madpo.algos) or the config tree (madpo.config). A plugin module regist
 package's own modules do (`@scenario_family` on a vector env class, `@settings` and `@register` on an
 algorithm's classes) and names its config groups (conf/env/<scenario>.yaml, conf/algo/<name>.yaml) with
 `add_config_dir`. The variable is read by every process that composes or builds a run (madpo train, eval,
-a sweep's workers), so set it wherever those run; a run's config.yaml does not record it.
+a sweep's workers), so set it wherever those run. A run records the entries it was trained with in its
+plugins.json (file paths made absolute), and `madpo eval` loads those when the variable is unset.
 
 Nothing here imports more than the standard library: with MADPO_PLUGINS unset, loading costs nothing.
 """
@@ -53,6 +54,11 @@ def entries() -> list[str]:
     return [entry.strip() for entry in os.environ.get(ENV_VAR, "").split(os.pathsep) if entry.strip()]
 
 
+def is_path(entry: str) -> bool:
+    """Whether an entry names a .py file (imported from its path) rather than a module (from sys.path)."""
+    return entry.endswith(".py") or os.sep in entry or "/" in entry
+
+
 def load() -> list[str]:
     """Import every plugin once (later calls return at once); returns the entries imported."""
     global _loaded
@@ -71,7 +77,7 @@ def load() -> list[str]:
 
 def _import(entry: str) -> None:
     try:
-        if entry.endswith(".py") or os.sep in entry or "/" in entry:
+        if is_path(entry):
             path = Path(entry).resolve()
             if not path.is_file():
                 raise FileNotFoundError(f"no such file {path}")

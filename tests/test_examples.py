@@ -121,12 +121,32 @@ def test_a_new_scenario_observes_what_it_declares_and_trains(tmp_path: Path) -> 
     assert row.split() == ["ArmReach-2x1", "2", "1", "12", "7", "10", "arm-reach", "yes"]
 
     run_dir = tmp_path / "run"
-    done = run_madpo(["train", "env=ArmReach-2x1", "budget=smoke", "--run-dir", str(run_dir)], env=env)
+    relative = {**os.environ, ENV_VAR: str(NEW_SCENARIO.relative_to(REPO))}  # as typed in the repository
+    done = run_madpo(["train", "env=ArmReach-2x1", "budget=smoke", "--run-dir", str(run_dir)], env=relative)
     assert done.returncode == 0, done.stderr
     records = trained_iterations(run_dir)
     assert len(records) == 10  # smoke: 20000 steps of 20 x 100
     assert all(math.isfinite(r[M.EPISODE_RETURN]) for r in records)
     assert yaml.safe_load((run_dir / "config.yaml").read_text())["env"]["name"] == "ArmReach-2x1"
+
+    # The run records its plugin, path made absolute, so eval finds the scenario with the variable unset.
+    assert json.loads((run_dir / "plugins.json").read_text())[ENV_VAR] == [str(NEW_SCENARIO)]
+    unset = {k: v for k, v in os.environ.items() if k != ENV_VAR}
+    played = run_madpo(["eval", str(run_dir), "--episodes", "1"], env=unset)
+    assert played.returncode == 0, played.stderr
+    lines = played.stdout.splitlines()
+    assert lines[0] == f"plugins: {NEW_SCENARIO} (recorded by the run; set {ENV_VAR} to choose others)"
+    assert lines[-1].startswith("mean return ") and lines[-1].endswith(" over 1 episodes")
+    # Without the record the scenario is unknown, and a damaged record is one line naming it.
+    (run_dir / "plugins.json").rename(tmp_path / "kept.json")
+    unknown = run_madpo(["eval", str(run_dir), "--episodes", "1"], env=unset)
+    assert unknown.returncode == 2 and "'ArmReach-2x1' is not known here" in unknown.stderr
+    (run_dir / "plugins.json").write_text('{"MADPO_PLUGINS": "not a list"}')
+    damaged = run_madpo(["eval", str(run_dir), "--episodes", "1"], env=unset)
+    assert damaged.returncode == 2 and damaged.stderr.strip().splitlines() == [
+        f"madpo: error: {run_dir / 'plugins.json'}: {ENV_VAR} is not a list of entries; delete it and set "
+        "it by hand"
+    ]
 
 
 def test_a_plugin_that_cannot_be_imported_stops_every_command_with_one_line(tmp_path: Path) -> None:

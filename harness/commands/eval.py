@@ -23,6 +23,28 @@ def _choose_offscreen_backend() -> None:
         os.environ["MUJOCO_GL"] = "egl"
 
 
+def _use_recorded_plugins(run_dir: Path) -> None:
+    """With MADPO_PLUGINS unset, load the plugins the run was trained with (its plugins.json), and say so.
+    A variable that is set is the user's choice and is kept."""
+    from harness.runstate import RunStateError, recorded_plugins
+    from madpo.plugins import ENV_VAR
+
+    if os.environ.get(ENV_VAR, "").strip() or not run_dir.is_dir():
+        return
+    try:
+        entries = recorded_plugins(run_dir)
+    except RunStateError as exc:
+        fail(str(exc))
+    if entries:
+        os.environ[ENV_VAR] = os.pathsep.join(entries)
+        console.print(
+            f"plugins: {os.pathsep.join(entries)} (recorded by the run; set {ENV_VAR} to choose others)",
+            markup=False,
+            highlight=False,
+            soft_wrap=True,
+        )
+
+
 def eval_run(
     run_dir: Annotated[Path, typer.Argument(help="A run directory (madpo train's, or a sweep's cell)")],
     checkpoint: Annotated[
@@ -50,6 +72,7 @@ def eval_run(
     """Play deterministic episodes (each agent's mean action) with a run's policies; print their returns."""
     if video is not None:
         _choose_offscreen_backend()
+    _use_recorded_plugins(run_dir)  # before the learning code loads its registries
     from madpo.playback import FAST, SHADOWED, PlaybackError, evaluate_run  # torch, MuJoCo: only here
 
     if not run_dir.is_dir():

@@ -160,6 +160,7 @@ def train(
     _lock_run_dir(run_dir)
     try:
         _write_config(run_dir, cfg)
+        runstate.record_plugins(run_dir)
         sink = tb.with_tensorboard(
             with_csv(McapSink(run_dir / runstate.LOG_FILE, flush_seconds=cfg.log.flush_seconds), run_dir),
             run_dir,
