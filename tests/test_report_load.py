@@ -215,3 +215,55 @@ def test_a_run_without_evaluations_has_no_eval_curve(tmp_path: Path) -> None:
     data = load_sweeps(tmp_path / "results", [])
     assert curves.return_curves(data) == {}
     assert len(curves.return_curves(data, "train")) == 1
+
+
+def test_only_reads_the_slice_and_lists_no_other_cell(tmp_path: Path) -> None:
+    sweep = tmp_path / "results" / "study"
+    for scenario in ("Ant-2x4", "Walker2d-6x1"):
+        for seed in (1, 2):
+            write_run(sweep, "happo", scenario, seed, 9)
+            write_run(sweep, "madpo", scenario, seed, 9)
+    unfinished = write_run(sweep, "happo", "HalfCheetah-6x1", 1, 3, status="running", close=False)
+    state = json.loads((unfinished / "state.json").read_text())
+    (unfinished / "state.json").write_text(json.dumps({**state, "grid": "happo"}))
+    whole = load_sweeps(tmp_path / "results", ["study"])
+    assert len(whole.runs) == 9 and len(whole.missing) == 1  # the running cell's partial log
+    data = load_sweeps(tmp_path / "results", ["study"], ["env=Ant-2x4,Walker2d-6x1", "seed=2"])
+    assert sorted((r.algorithm, r.scenario, r.seed) for r in data.runs) == [
+        ("happo", "Ant-2x4", 2),
+        ("happo", "Walker2d-6x1", 2),
+        ("madpo", "Ant-2x4", 2),
+        ("madpo", "Walker2d-6x1", 2),
+    ]
+    assert not data.missing and set(data.tidy["seed"]) == {2}
+    assert [r.cell for r in load_sweeps(tmp_path / "results", ["study"], ["grid=happo"]).runs] == [
+        unfinished.name
+    ]
+    with pytest.raises(ReportDataError) as refused:
+        load_sweeps(tmp_path / "results", ["study"], ["env=Humanoid-17x1"])
+    assert str(refused.value) == (
+        "--only 'env=Humanoid-17x1': no run of the report has env Humanoid-17x1; its values: Ant-2x4, "
+        "HalfCheetah-6x1, Walker2d-6x1"
+    )
+
+
+def test_madpo_report_only_with_a_bad_item_is_one_line(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from harness.cli import app
+
+    write_run(tmp_path / "results" / "study", "happo", "Ant-2x4", 1, 9)
+    args = [
+        "report",
+        "study",
+        "--results-dir",
+        str(tmp_path / "results"),
+        "--reports-dir",
+        str(tmp_path / "r"),
+    ]
+    refused = CliRunner().invoke(app, [*args, "--only", "arm=happo"])
+    assert refused.exit_code == 2, refused.output
+    assert refused.output.strip().splitlines() == [
+        "madpo: error: --only 'arm=happo': unknown key 'arm'; valid keys: algo, env, grid, seed"
+    ]
+    assert not (tmp_path / "r").exists()

@@ -54,7 +54,7 @@ def test_a_bad_only_item_is_one_line_naming_it(cells: list[sweeps.Cell], item: s
 
 
 def test_keys_that_match_no_cell_together_are_refused(cells: list[sweeps.Cell]) -> None:
-    with pytest.raises(sweeps.SweepError, match="no cell matches all of them"):
+    with pytest.raises(sweeps.SweepError, match="no cell of the grid matches all of them"):
         sweeps.select_cells(cells, ["seed=1", "seed=2"])
 
 

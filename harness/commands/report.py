@@ -63,6 +63,14 @@ def report(
             help="Arms they are compared with, named the same way; repeatable (default: every other arm)"
         ),
     ] = None,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            metavar="KEY=VALUES",
+            help="Report only the cells with one of these values of algo, env, grid or seed, e.g. a study's "
+            "finished scenarios: --only env=HalfCheetah-2x3,HalfCheetah-6x1 (repeat for several keys)",
+        ),
+    ] = None,
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
@@ -93,6 +101,7 @@ def report(
         references=references,
         main=list(main or []),  # empty: the default arms (madpo), and no word when there are none
         baselines=list(baselines or []),
+        only=list(only or []),
     )
     try:
         result = build_report(options, echo=lambda line: console.print(line, markup=False, highlight=False))

@@ -79,7 +79,7 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
     started = time.perf_counter()
     _check(options)
     try:
-        data = load_sweeps(options.results_dir, options.sweeps)
+        data = load_sweeps(options.results_dir, options.sweeps, options.only)
     except ReportDataError as exc:
         raise ReportError(str(exc)) from None
     echo(f"read {len(data.runs)} runs ({len(data.tidy)} tidy rows) in {time.perf_counter() - started:.1f} s")

@@ -67,6 +67,8 @@ class ReportOptions:
     # DEFAULT_MAIN, against every other arm, and no word when the report has none)
     main: list[str] = field(default_factory=list)
     baselines: list[str] = field(default_factory=list)
+    # --only KEY=VALUES (harness.slices): report only these cells of the sweeps, e.g. a study's finished part
+    only: list[str] = field(default_factory=list)
 
 
 @dataclass

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from harness import slices
 from harness.report.curves import LogRows, log_rows, tidy_frame
 from harness.report.studies import STUDY_KEYS
 from harness.runstate import CONFIG_FILE, LOG_FILE, STATE_FILE, cell_dirs, read_grid
@@ -50,6 +52,7 @@ class RunRecord:
     has_log: bool
     log_complete: bool
     problem: str | None  # what was damaged in the log and what was recovered
+    grid: str | None = None  # the sweep file's grid the cell came from (state.json), when it has one
     params: dict[str, Any] = field(default_factory=dict)  # STUDY_KEYS values from the resolved config
     budget_steps: int | None = None
     shared: frozenset[str] = frozenset()  # override keys every run of the report sets to the same value
@@ -190,6 +193,7 @@ def _load_cell(sweep: str, cell_dir: Path) -> tuple[RunRecord, LogRows | None]:
         has_log=has_log,
         log_complete=complete,
         problem=problem,
+        grid=state.get("grid") if isinstance(state.get("grid"), str) else None,
         params=params,
         budget_steps=budget,
         gaps=_iteration_gaps(records, metadata),
@@ -252,8 +256,13 @@ def _load_cells(cells: list[tuple[str, Path]]) -> list[tuple[RunRecord, LogRows 
         return [_load_cell(sweep, cell_dir) for sweep, cell_dir in cells]
 
 
-def load_sweeps(results_dir: Path, sweeps: list[str]) -> ReportData:
-    """Read every cell of `sweeps` under `results_dir` (all sweeps there when `sweeps` is empty)."""
+def _slice_value(run: RunRecord, key: str) -> object:
+    return {"algo": run.algorithm, "env": run.scenario, "seed": run.seed, "grid": run.grid}[key]
+
+
+def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) -> ReportData:
+    """Read every cell of `sweeps` under `results_dir` (all sweeps there when `sweeps` is empty); with
+    `only` (harness.slices' KEY=VALUES), only the cells that match, the others neither read nor listed."""
     results_dir = Path(results_dir)
     names = sweeps or find_sweeps(results_dir)
     if not names:
@@ -287,12 +296,21 @@ def load_sweeps(results_dir: Path, sweeps: list[str]) -> ReportData:
         if not found and not grid:
             missing.append(f"{sweep}: no cells on disk")
         cells += [(sweep, cell_dir) for cell_dir in found]
+    loaded = _load_cells(cells)
+    if only:
+        missing = []  # a grid cell never started has no record to match; the slice speaks of what is on disk
+        try:
+            loaded = slices.select(
+                loaded, only, lambda pair, key: _slice_value(pair[0], key), "run of the report"
+            )
+        except slices.SliceError as exc:
+            raise ReportDataError(str(exc)) from None
     runs: list[RunRecord] = []
     rows: list[LogRows] = []
     with_rows: list[RunRecord] = []
     problems: list[str] = []
     seen: dict[str, str] = {}
-    for run, tidy in _load_cells(cells):
+    for run, tidy in loaded:
         if run.cell in seen:
             # A cell id is a hash of the resolved config: the same run, met again in another sweep.
             skipped.append(f"{run.key}: the same cell as {seen[run.cell]}/{run.cell}; counted once")

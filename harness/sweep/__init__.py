@@ -6,7 +6,7 @@ The names below are the package's interface; callers import them from `harness.s
 
 from __future__ import annotations
 
-from harness.sweep.expand import ONLY_KEYS, Cell, expand, hydra_value, seed_is_independent, select_cells
+from harness.sweep.expand import Cell, expand, hydra_value, seed_is_independent, select_cells
 from harness.sweep.language import (
     DEFAULT_MAX_CELLS,
     MAX_NAME_LENGTH,
@@ -32,7 +32,6 @@ __all__ = [
     "DEFAULT_MAX_CELLS",
     "MAX_NAME_LENGTH",
     "NAME_RE",
-    "ONLY_KEYS",
     "Cell",
     "CellPlan",
     "Grid",

@@ -16,7 +16,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from harness import runstate
+from harness import runstate, slices
 from harness.sweep.language import Grid, Override, Pattern, SweepError, SweepSpec, shown, sweep_error
 from madpo.config import ConfigError, compose_config, config_dirs, is_number, to_yaml, validate
 
@@ -237,47 +237,13 @@ def expand(spec: SweepSpec) -> list[Cell]:
     return sorted(kept, key=lambda cell: seed_rank[cell.seed])
 
 
-# `--only` keys: the cell fields a researcher picks a slice of a grid by.
-ONLY_KEYS = ("algo", "env", "grid", "seed")
-
-
 def select_cells(cells: list[Cell], only: list[str]) -> list[Cell]:
-    """The cells that match every `KEY=V1,V2` of `only` (one of the values, for each key), in order.
-
-    For running a slice of a grid now and the rest later (a long study scenario by scenario) without
-    changing the grid recorded for the sweep. Raises SweepError (one line naming the item) for an item
-    that is not KEY=VALUES, a key outside ONLY_KEYS, or a value that no cell of the grid has.
-    """
-    wanted: dict[str, set[str]] = {}
-    for item in only:
-        key, sep, values = item.partition("=")
-        key = key.strip()
-        if not sep or not values.strip():
-            raise SweepError(f"--only {item!r}: expected KEY=VALUE[,VALUE...], e.g. env=HalfCheetah-2x3")
-        if key not in ONLY_KEYS:
-            raise SweepError(f"--only {item!r}: unknown key {key!r}; valid keys: {', '.join(ONLY_KEYS)}")
-        present = {_only_value(cell, key) for cell in cells}
-        chosen = {value.strip() for value in values.split(",") if value.strip()}
-        missing = sorted(chosen - present)
-        if missing:
-            raise SweepError(
-                f"--only {item!r}: no cell of the grid has {key} {', '.join(missing)}; "
-                f"its values: {', '.join(sorted(present, key=_natural))}"
-            )
-        wanted[key] = wanted.get(key, chosen) & chosen
-    selected = [c for c in cells if all(_only_value(c, k) in vs for k, vs in wanted.items())]
-    if not selected:
-        raise SweepError(f"--only {' '.join(only)}: no cell matches all of them")
-    return selected
-
-
-def _only_value(cell: Cell, key: str) -> str:
-    value = getattr(cell, key)
-    return "" if value is None else str(value)
-
-
-def _natural(value: str) -> tuple[int, int | str]:
-    return (0, int(value)) if value.isdigit() else (1, value)
+    """The cells that match every `KEY=V1,V2` of `only` (harness.slices), in order: a slice of the grid to
+    run now, the rest later, without changing the grid recorded for the sweep. SweepError, one line."""
+    try:
+        return slices.select(cells, only, lambda cell, key: getattr(cell, key), "cell of the grid")
+    except slices.SliceError as exc:
+        raise SweepError(str(exc)) from None
 
 
 def _axis_origin(spec: SweepSpec, grid: Grid) -> str:
