@@ -414,6 +414,17 @@ def test_reference_curves_from_another_code_base_are_drawn_and_scored_beside_the
     again = pd.read_csv(build_report(options).directory / "table_final_returns.csv")
     assert again["HARL HAPPO"].item() == pytest.approx(finals["HARL HAPPO"].item())
     assert again["HAPPO_n"].item() == 2
+    # a slice holds the reference to its seeds too, and is named apart from the whole sweep's report
+    options.only = ["seed=1"]
+    sliced = build_report(options)
+    assert sliced.directory.name == "val.only-seed-1" and (tmp_path / "reports" / "val").is_dir()
+    cut = pd.read_csv(sliced.directory / "table_final_returns.csv")
+    assert (cut["HAPPO_n"].item(), cut["HARL HAPPO_n"].item()) == (1, 1)
+    assert cut["HARL HAPPO"].item() == pytest.approx(110.0)
+    assert (
+        "- Slice: `--only seed=1`: the sweeps' other cells are left out"
+        in (sliced.directory / "index.md").read_text()
+    )
     with pytest.raises(ReportError, match="--reference 'happo': the sweeps have an algorithm of that name"):
         build_report(
             ReportOptions(

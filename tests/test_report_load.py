@@ -239,11 +239,31 @@ def test_only_reads_the_slice_and_lists_no_other_cell(tmp_path: Path) -> None:
     assert [r.cell for r in load_sweeps(tmp_path / "results", ["study"], ["grid=happo"]).runs] == [
         unfinished.name
     ]
+    # outside the slice a damaged cell does not stop it (its log is never decoded); inside it, a pending
+    # cell and a grid cell never started are listed as missing
+    broken = write_run(sweep, "happo", "Humanoid-17x1", 1, 9).rename(
+        sweep / "happo_Humanoid-17x1_s1_deadbeef"
+    )
+    (broken / "state.json").write_text("{damaged")
+    (broken / "run.mcap").write_bytes(b"not an mcap file")
+    pending = sweep / "madpo_Ant-2x4_s3_0123abcd"
+    pending.mkdir()
+    (pending / "state.json").write_text(
+        json.dumps({"algo": "madpo", "env": "Ant-2x4", "seed": 3, "status": "pending"})
+    )
+    cells = sorted(p.name for p in sweep.iterdir())
+    (sweep / "grid.json").write_text(json.dumps({"cells": [*cells, "happo_Ant-2x4_s3_89abcdef"]}))
+    ant = load_sweeps(tmp_path / "results", ["study"], ["env=Ant-2x4"])
+    assert len(ant.runs) == 5 and not ant.problems
+    assert sorted(line.split(":")[0] for line in ant.missing) == [
+        "study/happo_Ant-2x4_s3_89abcdef",
+        "study/madpo_Ant-2x4_s3_0123abcd (madpo, Ant-2x4, seed 3)",
+    ]
     with pytest.raises(ReportDataError) as refused:
-        load_sweeps(tmp_path / "results", ["study"], ["env=Humanoid-17x1"])
+        load_sweeps(tmp_path / "results", ["study"], ["env=Humanoid-18x1"])
     assert str(refused.value) == (
-        "--only 'env=Humanoid-17x1': no run of the report has env Humanoid-17x1; its values: Ant-2x4, "
-        "HalfCheetah-6x1, Walker2d-6x1"
+        "--only 'env=Humanoid-18x1': no run of the report has env Humanoid-18x1; its values: Ant-2x4, "
+        "HalfCheetah-6x1, Humanoid-17x1, Walker2d-6x1"
     )
 
 

@@ -104,3 +104,53 @@ def test_dry_run_with_only_lists_the_slice(tmp_path: Path) -> None:
     assert shown.exit_code == 0, shown.output
     assert "4 cells (4 new); a run would start or resume 4" in shown.output
     assert "happo_" not in shown.output
+
+
+def test_rerun_failed_with_only_resets_the_slice_alone(tmp_path: Path) -> None:
+    path = tmp_path / "sliced.yaml"
+    path.write_text(GRID)
+    results = tmp_path / "results"
+    spec = sweeps.load_sweep(path)
+    plans = sweeps.prepare(spec, sweeps.expand(spec), results)
+    inside = next(p for p in plans if p.cell.env == "HalfCheetah-6x1" and p.cell.seed == 1)
+    outside = next(p for p in plans if p.cell.env == "HalfCheetah-2x3")
+    for plan in (inside, outside):
+        runstate.update_state(plan.cell_dir, status="failed", error_tail="boom")
+    args = ["sweep", str(path), "--results-dir", str(results), "--executor", "inprocess"]
+    ran = CliRunner().invoke(
+        app, [*args, "--only", "env=HalfCheetah-6x1", "--only", "seed=1", "--rerun-failed"]
+    )
+    assert ran.exit_code == 0, ran.output
+    assert "--only: 2 of 8), 2 to run" in ran.output
+    assert runstate.read_state(inside.cell_dir)["status"] == "done"
+    kept = runstate.read_state(outside.cell_dir)  # outside the slice: its failure and error stay
+    assert (kept["status"], kept["error_tail"]) == ("failed", "boom")
+
+
+def test_a_failed_cell_in_the_slice_exits_1_and_says_how_to_report_it(tmp_path: Path) -> None:
+    path = tmp_path / "sliced.yaml"
+    path.write_text(GRID)
+    results = tmp_path / "results"
+    spec = sweeps.load_sweep(path)
+    plans = sweeps.prepare(spec, sweeps.expand(spec), results)
+    for plan in plans:
+        if plan.cell.algo == "mappo":
+            runstate.update_state(plan.cell_dir, status="done")
+    failed = next(p for p in plans if p.cell.algo == "happo" and p.cell.env == "HalfCheetah-2x3")
+    runstate.update_state(failed.cell_dir, status="failed", error_tail="boom")
+    args = [
+        "sweep",
+        str(path),
+        "--results-dir",
+        str(results),
+        "--executor",
+        "inprocess",
+        "--only",
+        "algo=mappo",
+    ]
+    clean = CliRunner().invoke(app, args)  # the failure lies outside the slice: it does not count
+    assert clean.exit_code == 0, clean.output
+    assert f"report: madpo report sliced --results-dir {results} --only algo=mappo" in clean.output
+    ended = CliRunner().invoke(app, [*args[:-1], "env=HalfCheetah-2x3"])
+    assert ended.exit_code == 1, ended.output
+    assert "with 1 of 4 cells not done: 1 failed; 3 done" in ended.output  # its other cells ran

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shlex
 import signal
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from harness.console import console, echo, fail, fail_unwritable, fitted_table, 
 
 if TYPE_CHECKING:
     from harness import sweep as sweeps
+    from harness.progress import SweepSnapshot
 
 
 def _interrupt_on_sigterm(signum: int, frame: FrameType | None) -> None:
@@ -106,13 +108,15 @@ def sweep_command(
     if detach and not runner.detached:
         fail(f"--detach: the {executor!r} executor runs cells in this process's workers; it cannot detach")
     try:
-        plans = sweeps.prepare(spec, cells, results_dir, rerun_failed, replace_grid=replace_grid)
+        chosen = {cell.cell_id for cell in selected} if only else None
+        plans = sweeps.prepare(
+            spec, cells, results_dir, rerun_failed, replace_grid=replace_grid, rerun_only=chosen
+        )
     except (sweeps.SweepError, RunStateError) as exc:  # RunStateError: a linked cell directory or lock
         fail(str(exc))
     except OSError as exc:
         fail_unwritable(exc, root, "--results-dir")
-    if only:  # the whole grid is prepared and recorded; only the selection runs now
-        chosen = {cell.cell_id for cell in selected}
+    if chosen is not None:  # the whole grid is prepared and recorded; only the selection runs now
         plans = [plan for plan in plans if plan.cell.cell_id in chosen]
     to_run = [plan for plan in plans if plan.action != "skip"]
     console.print(
@@ -147,7 +151,7 @@ def sweep_command(
     except KeyboardInterrupt:
         console.print(
             "interrupted: every unfinished cell is resumable; run the same command again "
-            f"({summary_line(read_snapshot(root))})",
+            f"({summary_line(_slice_of(read_snapshot(root), plans) if only else read_snapshot(root))})",
             markup=False,
             highlight=False,
             soft_wrap=True,
@@ -155,14 +159,15 @@ def sweep_command(
         raise typer.Exit(130) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
-    report = f"madpo report {spec.name}" + (
-        "" if results_dir == Path("results") else f" --results-dir {results_dir}"
+    report = (
+        f"madpo report {spec.name}"
+        + ("" if results_dir == Path("results") else f" --results-dir {results_dir}")
+        + "".join(f" --only {shlex.quote(item)}" for item in only or [])
     )
     # Exit 0 only when every cell is done; otherwise count what is not, with the reasons.
     snapshot = read_snapshot(root)
     if only:  # the exit code and the counts speak of the cells this call was asked to run
-        dirs = {plan.cell_dir.name for plan in plans}
-        snapshot = dataclasses.replace(snapshot, rows=[row for row in snapshot.rows if row.cell_id in dirs])
+        snapshot = _slice_of(snapshot, plans)
     lines, code = sweep_outcome(snapshot, format_duration(time.monotonic() - started), report)
     if only:
         lines.append(f"--only ran {len(plans)} of the grid's {len(cells)} cells; the others are untouched")
@@ -170,6 +175,16 @@ def sweep_command(
         console.print(line, markup=False, highlight=False, soft_wrap=True)
     if code:
         raise typer.Exit(code)
+
+
+def _slice_of(snapshot: SweepSnapshot, plans: list[sweeps.CellPlan]) -> SweepSnapshot:
+    """The snapshot's rows and damaged records of the planned cells only."""
+    dirs = {plan.cell_dir.name for plan in plans}
+    return dataclasses.replace(
+        snapshot,
+        rows=[row for row in snapshot.rows if row.cell_id in dirs],
+        damaged=[line for line in snapshot.damaged if any(name in line for name in dirs)],
+    )
 
 
 def _print_grid(cells: list[sweeps.Cell], root: Path, rerun_failed: bool) -> None:

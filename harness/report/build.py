@@ -11,6 +11,7 @@ order on one ReportContext, writes index.md and moves the finished report into p
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import shutil
@@ -22,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from harness import slices
 from harness.report import EXPORT_FORMATS
 from harness.report.context import (
     FINAL,
@@ -62,6 +64,10 @@ def _check(options: ReportOptions) -> None:
         raise ReportError(f"--reps {options.reps}: must be a positive integer")
     if options.name is not None and (not REPORT_NAME_RE.match(options.name) or len(options.name) > 200):
         raise ReportError(f"--name {options.name!r}: must be a plain directory name (letters, digits, . _ -)")
+    try:
+        slices.parse(options.only)  # before anything is read
+    except slices.SliceError as exc:
+        raise ReportError(str(exc)) from None
     for sweep in options.sweeps:
         # a sweep is a directory directly under --results-dir: '../x' or '/x' would read elsewhere
         if not NAME_RE.match(sweep) or len(sweep) > MAX_NAME_LENGTH:
@@ -90,7 +96,7 @@ def build_report(options: ReportOptions, echo: Callable[[str], None] = lambda _:
     # the sweeps asked for, even one whose cells all are another's (counted once) or that has no runs yet;
     # without names, every sweep that has runs
     sweeps = sorted(set(options.sweeps)) or sorted({r.sweep for r in data.runs})
-    name = options.name or "+".join(sweeps)
+    name = options.name or "+".join(sweeps) + _slice_suffix(options.only)
     target = Path(options.reports_dir) / name
     previous = _exit_on_sigterm()  # so that a SIGTERM, too, removes the hidden work directory below
     try:
@@ -174,6 +180,21 @@ def _umask() -> int:
     return mask
 
 
+def _slice_flags(only: list[str]) -> str:
+    return " ".join(f"--only {item}" for item in only)
+
+
+def _slice_suffix(only: list[str]) -> str:
+    """A sliced report's default name follows the sweeps' (answer.only-env-Ant-2x4), so that it never
+    replaces the whole sweep's report; a long slice is named by a hash."""
+    if not only:
+        return ""
+    text = "_".join(re.sub(r"[^A-Za-z0-9.+-]+", "-", item.replace(" ", "")) for item in only)
+    if len(text) > 80:
+        text = hashlib.sha1(" ".join(only).encode()).hexdigest()[:10]
+    return f".only-{text}"
+
+
 def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: ReportContext, name: str) -> None:
     result = ctx.result
     per_cell: dict[tuple[str, str], int] = {}
@@ -186,6 +207,11 @@ def _write_index(out: Path, options: ReportOptions, data: ReportData, ctx: Repor
         f"# Report: {name}",
         "",
         f"- Sweeps: {', '.join(sorted({r.sweep for r in data.runs}))} (results dir `{options.results_dir}`)",
+        *(
+            [f"- Slice: `{_slice_flags(options.only)}`: the sweeps' other cells are left out"]
+            if options.only
+            else []
+        ),
         f"- Runs: {len(data.runs)} in {len(per_cell)} cells (algorithm x task x overrides), {with_returns} "
         "with returns; runs with returns per cell: " + (f"{counts[0]}-{counts[-1]}" if counts else "0"),
         f"- Normalisation: {ctx.normalizer.label}",

@@ -8,6 +8,7 @@ read it and write their figures and tables through it.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from harness import slices
 from harness.report import figures, stats, tables
 from harness.report.curves import FINAL_WINDOW, Curve, final_score, return_curves
 from harness.report.labels import label_of, steps_label, variant_label
@@ -158,9 +160,12 @@ class ReportContext:
                     f"a label of its own (e.g. 'HARL {label}')"
                 )
             try:
-                curves.update({c.run.key: c for c in reference_curves(label, path, self.metric)})
+                found = reference_curves(label, path, self.metric)
             except ReportDataError as exc:
                 raise ReportError(str(exc)) from None
+            # a slice (--only) holds the reference to its scenarios and seeds; algo and grid name the sweeps'
+            wanted = {k: v for k, v in slices.parse(self.options.only).items() if k in ("env", "seed")}
+            curves.update({c.run.key: c for c in found if slices.matches(_reference_value(c), wanted)})
         sweeps = sorted({r.sweep for r in self.data.runs})
         if not curves and self.metric == "eval":
             raise ReportError(
@@ -270,3 +275,8 @@ class ReportContext:
         self.sections.append(
             f"### {table.title}\n\n{table.caption} ({links})\n\n{tables.to_markdown(table.frame)}"
         )
+
+
+def _reference_value(curve: Curve) -> Callable[[str], object]:
+    """A reference curve's value of a slice key (env and seed; it has no algo or grid of the sweeps')."""
+    return lambda key: {"env": curve.run.scenario, "seed": curve.run.seed}.get(key)

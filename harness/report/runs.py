@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import re
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -260,9 +261,86 @@ def _slice_value(run: RunRecord, key: str) -> object:
     return {"algo": run.algorithm, "env": run.scenario, "seed": run.seed, "grid": run.grid}[key]
 
 
+# <algo>_<env>_s<seed>_<hash> (runstate.cell_id); an algorithm's name may hold "_", a scenario's does not
+CELL_ID_RE = re.compile(r"^(?P<algo>.+)_(?P<env>[^_]+)_s(?P<seed>\d+)_[0-9a-f]+$")
+
+
+@dataclass
+class _Candidate:
+    """A cell a slice is chosen from: on disk (`cell_dir`) or only named by the grid (`cell_id`)."""
+
+    sweep: str
+    values: dict[str, object]  # the slice keys' values; a key it cannot tell (None) matches no value
+    cell_dir: Path | None = None
+    cell_id: str | None = None
+    loaded: tuple[RunRecord, LogRows | None] | None = None
+
+
+def _load_slice(
+    cells: list[tuple[str, Path]], never_started: list[tuple[str, str]], only: Sequence[str]
+) -> tuple[list[tuple[RunRecord, LogRows | None]], list[tuple[str, str]]]:
+    """The cells of the slice `only`, loaded, and the grid's never-started cells in it. A cell is told
+    from its state.json (cheap), else from its loaded log; a never-started one from its id. So the logs
+    outside the slice are not decoded, and a damaged cell outside it does not stop the report."""
+    by_grid = "grid" in slices.parse(only)  # a cell id does not tell its grid
+    candidates: list[_Candidate] = []
+    unknown: list[tuple[str, Path]] = []
+    for sweep, cell_dir in cells:
+        values = _state_values(cell_dir)
+        if values is None and not by_grid:  # a damaged state.json: its directory's name still tells
+            values = _id_values(cell_dir.name)
+        if values is None:
+            unknown.append((sweep, cell_dir))
+        candidates.append(_Candidate(sweep, values or {}, cell_dir=cell_dir))
+    told = dict(zip(unknown, _load_cells(unknown), strict=True))
+    for candidate in candidates:
+        pair = told.get((candidate.sweep, candidate.cell_dir)) if candidate.cell_dir else None
+        if pair is not None:
+            candidate.loaded = pair
+            candidate.values = {key: _slice_value(pair[0], key) for key in slices.ONLY_KEYS}
+    for sweep, cell in never_started:
+        candidates.append(_Candidate(sweep, _id_values(cell) or {}, cell_id=cell))
+    try:
+        chosen = slices.select(candidates, only, lambda c, key: c.values.get(key), "run of the report")
+    except slices.SliceError as exc:
+        raise ReportDataError(str(exc)) from None
+    to_load = [(c.sweep, c.cell_dir) for c in chosen if c.cell_dir is not None and c.loaded is None]
+    fresh = dict(zip(to_load, _load_cells(to_load), strict=True))
+    loaded = [c.loaded or fresh[(c.sweep, c.cell_dir)] for c in chosen if c.cell_dir is not None]
+    return loaded, [(c.sweep, c.cell_id) for c in chosen if c.cell_id is not None]
+
+
+def _id_values(cell: str) -> dict[str, object] | None:
+    """The slice keys' values a cell id tells (not its grid); None for a name that is not a cell id."""
+    match = CELL_ID_RE.match(cell)
+    if match is None:
+        return None
+    return {"algo": match["algo"], "env": match["env"], "seed": int(match["seed"]), "grid": None}
+
+
+def _state_values(cell_dir: Path) -> dict[str, object] | None:
+    """The slice keys' values from a cell's state.json; None when it has none or it does not tell them."""
+    try:
+        state = json.loads((cell_dir / STATE_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(state, dict) or not all(
+        isinstance(state.get(k), (str, int)) for k in ("algo", "env", "seed")
+    ):
+        return None
+    grid = state.get("grid")
+    return {
+        "algo": state["algo"],
+        "env": state["env"],
+        "seed": state["seed"],
+        "grid": grid if isinstance(grid, str) else None,
+    }
+
+
 def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) -> ReportData:
     """Read every cell of `sweeps` under `results_dir` (all sweeps there when `sweeps` is empty); with
-    `only` (harness.slices' KEY=VALUES), only the cells that match, the others neither read nor listed."""
+    `only` (harness.slices' KEY=VALUES), only the cells that match: the others' logs are not decoded (a cell
+    is told by its state.json) and they are not listed as missing."""
     results_dir = Path(results_dir)
     names = sweeps or find_sweeps(results_dir)
     if not names:
@@ -270,6 +348,7 @@ def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) 
     cells: list[tuple[str, Path]] = []
     missing: list[str] = []
     skipped: list[str] = []
+    never_started: list[tuple[str, str]] = []  # (sweep, cell id) in a grid without a directory
     for sweep in names:
         sweep_dir = results_dir / sweep
         if not sweep_dir.is_dir():
@@ -278,11 +357,7 @@ def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) 
         found = cell_dirs(sweep_dir, with_log_only=True)
         grid = read_grid(sweep_dir)
         on_disk = {p.name for p in found}
-        missing += [
-            f"{sweep}/{cell}: in the sweep's grid, never started"
-            for cell in grid or []
-            if cell not in on_disk
-        ]
+        never_started += [(sweep, cell) for cell in grid or [] if cell not in on_disk]
         if grid is not None:
             # Cells of an earlier expansion (e.g. another --budget) would mix two experiments: leave them out.
             stale = sorted(on_disk - set(grid))
@@ -296,15 +371,11 @@ def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) 
         if not found and not grid:
             missing.append(f"{sweep}: no cells on disk")
         cells += [(sweep, cell_dir) for cell_dir in found]
-    loaded = _load_cells(cells)
     if only:
-        missing = []  # a grid cell never started has no record to match; the slice speaks of what is on disk
-        try:
-            loaded = slices.select(
-                loaded, only, lambda pair, key: _slice_value(pair[0], key), "run of the report"
-            )
-        except slices.SliceError as exc:
-            raise ReportDataError(str(exc)) from None
+        loaded, never_started = _load_slice(cells, never_started, only)
+    else:
+        loaded = _load_cells(cells)
+    missing += [f"{sweep}/{cell}: in the sweep's grid, never started" for sweep, cell in never_started]
     runs: list[RunRecord] = []
     rows: list[LogRows] = []
     with_rows: list[RunRecord] = []

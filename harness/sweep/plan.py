@@ -41,12 +41,14 @@ def prepare(
     results_dir: Path,
     rerun_failed: bool = False,
     replace_grid: bool = False,
+    rerun_only: set[str] | None = None,
 ) -> list[CellPlan]:
     """Create the cells' directories (config.yaml, state.json) where missing and decide what each needs.
 
-    Existing cells keep everything they have; with `rerun_failed`, failed cells go back to pending. A grid
-    that leaves out cells of the one recorded for the sweep (another sweep file of the same name) is
-    refused unless `replace_grid`; the done cells it leaves out stay in the grid, listed as kept.
+    Existing cells keep everything they have; with `rerun_failed`, failed cells go back to pending (with
+    `rerun_only`, only the cells of those ids: a slice of the grid leaves the others' errors as they are).
+    A grid that leaves out cells of the one recorded for the sweep (another sweep file of the same name)
+    is refused unless `replace_grid`; the done cells it leaves out stay in the grid, listed as kept.
     """
     root = sweep_dir(results_dir, spec.name)
     kept = _kept_cells(spec, cells, root, replace_grid)  # before anything is written
@@ -65,7 +67,9 @@ def prepare(
     return [
         CellPlan(cell, held[cell.cell_id], "running", "skip")
         if cell.cell_id in held
-        else _prepare_cell(cell, root / cell.cell_id, rerun_failed)
+        else _prepare_cell(
+            cell, root / cell.cell_id, rerun_failed and (rerun_only is None or cell.cell_id in rerun_only)
+        )
         for cell in cells
     ]
 
