@@ -60,7 +60,7 @@ nav:
       - Overview: results/index.md
       - What make run shows: demo/README.md
       - Validation against HARL: validation/README.md
-      - "The held-out selection (partial)": results/select/README.md
+      - The held-out selection: results/select/README.md
       - The sigma map: results/sigma_map/README.md
       - The reduced reproduction: results/reduced/README.md
       - The released code: results/released/README.md
