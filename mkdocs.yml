@@ -36,6 +36,7 @@ not_in_nav: |
   /results/*/table*.md
   /results/*/incentive_strength.md
   /results/*/fig6_sigma.md
+  /results/*/fig5_incentive.md
   /validation/table*.md
 
 nav:
@@ -60,6 +61,7 @@ nav:
       - Overview: results/index.md
       - What make run shows: demo/README.md
       - Validation against HARL: validation/README.md
+      - "The confirmatory study (interim)": results/answer/README.md
       - The held-out selection: results/select/README.md
       - The sigma map: results/sigma_map/README.md
       - The reduced reproduction: results/reduced/README.md

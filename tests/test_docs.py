@@ -21,7 +21,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 # Pages that quote numbers from committed CSVs, each read with links relative to its own folder.
-QUOTING_PAGES = ("README.md", "docs/index.md", "docs/results/index.md")
+QUOTING_PAGES = ("README.md", "docs/index.md", "docs/results/index.md", "docs/results/answer/README.md")
 # A number standing alone: not part of a word or a name such as HalfCheetah-6x1 or σ=30's "x2".
 NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.])")
 BOLD = re.compile(r"\*\*(.+?)\*\*", re.S)
