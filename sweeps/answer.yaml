@@ -15,9 +15,11 @@
 #   (algo.incentive_target), state kernels of width 3, action kernels of width 1 (selection IQM 0.359,
 #   against HAPPO's 0.286 and HAPPO without entropy's 0.266 on the held-out seeds).
 #
-# 6 scenarios x 8 seeds x 4 arms = 192 cells, seed by seed, so a study cut short has the same seeds of
-# every arm; if it cannot finish, scenarios are cut, never seeds below 8. Run with
-# `madpo sweep sweeps/answer.yaml` and report with `madpo report answer --iqm --metric eval`.
+# 6 scenarios x 8 seeds x 4 arms = 192 cells; if it cannot finish, scenarios are cut, never seeds below
+# 8. So it runs scenario by scenario, `scripts/answer_by_scenario.sh` (`madpo sweep sweeps/answer.yaml
+# --only env=...` in turn; the plain command runs the same cells seed by seed). Report with
+# `scripts/study_docs.sh answer ...` (`madpo report answer --iqm --metric eval`, `--only` for the
+# scenarios that are in), as docs/results/answer/README.md gives it.
 name: answer
 budget: paper
 scenarios: [HalfCheetah-2x3, HalfCheetah-6x1, Walker2d-3x2, Walker2d-6x1, Ant-2x4, Ant-4x2]
