@@ -106,12 +106,17 @@ def test_dry_run_with_only_lists_the_slice(tmp_path: Path) -> None:
     assert "happo_" not in shown.output
 
 
-def test_rerun_failed_with_only_resets_the_slice_alone(tmp_path: Path) -> None:
+def prepared(tmp_path: Path) -> tuple[Path, Path, list[sweeps.CellPlan]]:
+    """The sliced sweep's file, results directory and plans, every cell prepared and pending."""
     path = tmp_path / "sliced.yaml"
     path.write_text(GRID)
     results = tmp_path / "results"
     spec = sweeps.load_sweep(path)
-    plans = sweeps.prepare(spec, sweeps.expand(spec), results)
+    return path, results, sweeps.prepare(spec, sweeps.expand(spec), results)
+
+
+def test_rerun_failed_with_only_resets_the_slice_alone(tmp_path: Path) -> None:
+    path, results, plans = prepared(tmp_path)
     inside = next(p for p in plans if p.cell.env == "HalfCheetah-6x1" and p.cell.seed == 1)
     outside = next(p for p in plans if p.cell.env == "HalfCheetah-2x3")
     for plan in (inside, outside):
@@ -128,11 +133,7 @@ def test_rerun_failed_with_only_resets_the_slice_alone(tmp_path: Path) -> None:
 
 
 def test_a_failed_cell_in_the_slice_exits_1_and_says_how_to_report_it(tmp_path: Path) -> None:
-    path = tmp_path / "sliced.yaml"
-    path.write_text(GRID)
-    results = tmp_path / "results"
-    spec = sweeps.load_sweep(path)
-    plans = sweeps.prepare(spec, sweeps.expand(spec), results)
+    path, results, plans = prepared(tmp_path)
     for plan in plans:
         if plan.cell.algo == "mappo":
             runstate.update_state(plan.cell_dir, status="done")
