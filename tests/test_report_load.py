@@ -162,6 +162,22 @@ def test_cells_of_the_sweep_grid_that_never_started_are_missing(tmp_path: Path) 
     ]
 
 
+def test_a_slice_lists_only_its_own_stale_cells(tmp_path: Path) -> None:
+    sweep = tmp_path / "results" / "main"
+    done = write_run(sweep, "happo", "Ant-2x4", 1, 5)
+    (sweep / "grid.json").write_text(json.dumps({"cells": [done.name]}))
+    write_run(sweep, "happo", "Ant-2x4", 2, 5)  # stale, outside the slice seed=1
+    stale_in_slice = write_run(sweep, "madpo", "Ant-2x4", 1, 5)
+    data = load_sweeps(tmp_path / "results", ["main"], only=["seed=1"])
+    assert [r.cell for r in data.runs] == [done.name]
+    assert data.left_out == [
+        "main: 1 cells on disk are not in the sweep's last expansion (grid.json) and are left out: "
+        f"{stale_in_slice.name}"
+    ]
+    with pytest.raises(ReportDataError, match="unknown key 'colour'"):
+        load_sweeps(tmp_path / "results", ["main"], only=["colour=red"])
+
+
 def test_a_cell_in_two_sweeps_counts_once(tmp_path: Path) -> None:
     for sweep in ("a", "b"):
         write_run(tmp_path / "results" / sweep, "happo", "Ant-2x4", 1, 5)

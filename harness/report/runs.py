@@ -310,6 +310,16 @@ def _load_slice(
     return loaded, [(c.sweep, c.cell_id) for c in chosen if c.cell_id is not None]
 
 
+def _may_be_in_slice(cell_dir: Path, wanted: dict[str, set[str]]) -> bool:
+    """Whether a cell may belong to a slice: its state.json (else its id) puts it in, or tells nothing."""
+    values = _state_values(cell_dir) or _id_values(cell_dir.name)
+    if values is None:
+        return True
+    if "grid" in wanted and values.get("grid") is None:  # an id does not tell its grid
+        return True
+    return slices.matches(values.get, wanted)
+
+
 def _id_values(cell: str) -> dict[str, object] | None:
     """The slice keys' values a cell id tells (not its grid); None for a name that is not a cell id."""
     match = CELL_ID_RE.match(cell)
@@ -345,6 +355,10 @@ def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) 
     names = sweeps or find_sweeps(results_dir)
     if not names:
         raise ReportDataError(f"no sweeps under {results_dir}")
+    try:
+        wanted = slices.parse(only) if only else {}
+    except slices.SliceError as exc:
+        raise ReportDataError(str(exc)) from None
     cells: list[tuple[str, Path]] = []
     missing: list[str] = []
     skipped: list[str] = []
@@ -361,6 +375,8 @@ def load_sweeps(results_dir: Path, sweeps: list[str], only: Sequence[str] = ()) 
         if grid is not None:
             # Cells of an earlier expansion (e.g. another --budget) would mix two experiments: leave them out.
             stale = sorted(on_disk - set(grid))
+            if wanted:  # a stale cell outside the slice is no concern of this report
+                stale = [cell for cell in stale if _may_be_in_slice(sweep_dir / cell, wanted)]
             if stale:
                 skipped.append(
                     f"{sweep}: {len(stale)} cells on disk are not in the sweep's last expansion (grid.json) "
