@@ -291,8 +291,9 @@ def new_state(
 
 def record_plugins(run_dir: Path) -> None:
     """Write the run's plugins.json when MADPO_PLUGINS is set: its entries, file paths made absolute, so
-    that `madpo eval` can load the same plugins later from any directory. Unset: nothing is written (a
-    run's scenario and algorithm then come from the package)."""
+    that `madpo eval` can load the same plugins later from any directory. Beside them, `cwd` records
+    where the run was started, for a reader tracing a module name to its source (nothing reads it back).
+    Unset: nothing is written (a run's scenario and algorithm then come from the package)."""
     from madpo import plugins  # the standard library only
 
     entries = [str(Path(e).resolve()) if plugins.is_path(e) else e for e in plugins.entries()]
