@@ -4,7 +4,8 @@ MADPO_PLUGINS (madpo/plugins.py) in a fresh `madpo` process, as a user would run
 - examples/new_algorithm/: `algo=happo_mclip` trains a smoke budget and its clipped factor is what the
   agents' objectives used;
 - examples/new_scenario/: `env=ArmReach-2x1` is listed by `madpo envs`, observes what it declares (shapes,
-  types, resets, a checkpoint continues bit for bit) and trains a smoke budget.
+  types, resets, a checkpoint continues bit for bit) and trains a smoke budget;
+- examples/pettingzoo_task/: a PettingZoo env named as a task keeps its name from sweep to report.
 
 Each runs in its own process, so the registrations never reach this one.
 """
@@ -18,6 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 from madpo_process import REPO, run_madpo
 
@@ -28,6 +30,7 @@ from madpo.sink import TOPIC_ITERATION
 
 NEW_ALGORITHM = REPO / "examples" / "new_algorithm" / "happo_mclip.py"
 NEW_SCENARIO = REPO / "examples" / "new_scenario" / "arm_reach.py"
+PETTINGZOO_TASK = REPO / "examples" / "pettingzoo_task" / "multiwalker.py"
 
 
 def with_plugins(*paths: Path) -> dict[str, str]:
@@ -158,3 +161,52 @@ def test_a_plugin_that_cannot_be_imported_stops_every_command_with_one_line(tmp_
             f"madpo: error: {ENV_VAR}: cannot import plugin {str(missing)!r} "
             f"(FileNotFoundError: no such file {missing})"
         )
+
+
+def test_a_named_pettingzoo_task_has_its_own_name_from_sweep_to_report(tmp_path: Path) -> None:
+    """examples/pettingzoo_task/: a PettingZoo env registered as Multiwalker-2x4 is that scenario in its
+    cell ids, its measured random return and its report, normalised by a reference file of the user's."""
+    pytest.importorskip("Box2D", reason="PettingZoo's SISL envs need pettingzoo[sisl]")
+    plugin = with_plugins(PETTINGZOO_TASK)
+    sweep = tmp_path / "pz.yaml"
+    sweep.write_text(
+        "name: pz\nbudget: smoke\nalgorithms: [happo]\nscenarios: [Multiwalker-2x4]\nseeds: 1\n"
+        "overrides: {train.n_envs: 2, train.rollout_steps: 100, budget.total_steps: 400, eval.episodes: 1}\n"
+        "executor: {workers: 1}\n"
+    )
+    results = tmp_path / "results"
+    swept = run_madpo(["sweep", str(sweep), "--results-dir", str(results)], env=plugin)
+    assert swept.returncode == 0, swept.stderr
+    [cell] = [p.name for p in (results / "pz").iterdir() if p.is_dir()]
+    assert cell.startswith("happo_Multiwalker-2x4_s1_")
+
+    scores = tmp_path / "scores.json"
+    measure = [sys.executable, str(REPO / "benchmarks" / "measure_reference_scores.py"), "--episodes", "2"]
+    measured = subprocess.run(
+        [*measure, "--file", str(scores), "Multiwalker-2x4"], env=plugin, capture_output=True, text=True
+    )
+    assert measured.returncode == 0, measured.stderr
+    data = json.loads(scores.read_text())
+    entry = data["scenarios"]["Multiwalker-2x4"]
+    assert entry["random_episodes"] == 2 and math.isfinite(entry["random_return"])
+    assert "pettingzoo" in data["random_measured"]["versions"]
+    # The generic scenario builds whatever a run names: there is nothing to measure, and nothing is written.
+    generic = subprocess.run(
+        [*measure, "--file", str(scores), "pettingzoo"], env=plugin, capture_output=True, text=True
+    )
+    assert generic.returncode == 1 and "needs env.factory" in generic.stderr
+    assert json.loads(scores.read_text()) == data
+
+    entry["reference_return"] = entry["random_return"] + 100.0  # by hand, as the package's file is
+    scores.write_text(json.dumps(data))
+    report = ["report", "pz", "--results-dir", str(results), "--reports-dir", str(tmp_path / "reports")]
+    reported = run_madpo([*report, "--reference-scores", str(scores)], env=plugin)
+    assert reported.returncode == 0, reported.stderr
+    table = (tmp_path / "reports" / "pz" / "table_final_returns.md").read_text()
+    assert "Multiwalker-2x4" in table
+    assert "scores.json v1" in (tmp_path / "reports" / "pz" / "index.md").read_text()
+    # The package's file has no such scenario: one line saying so and how to proceed.
+    refused = run_madpo(report, env=plugin)
+    assert refused.returncode == 2
+    assert "no reference scores for scenario 'Multiwalker-2x4'" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1

@@ -71,6 +71,13 @@ def report(
             "finished scenarios: --only env=HalfCheetah-2x3,HalfCheetah-6x1 (repeat for several keys)",
         ),
     ] = None,
+    reference_scores: Annotated[
+        Path | None,
+        typer.Option(
+            help="The random and reference returns --normalize reference reads (default: the package's "
+            "harness/reference_scores.json); a file of your own for scenarios it lacks"
+        ),
+    ] = None,
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
     reports_dir: Annotated[Path, typer.Option(help="Where reports are written")] = Path("reports"),
 ) -> None:
@@ -103,6 +110,8 @@ def report(
         baselines=list(baselines or []),
         only=list(only or []),
     )
+    if reference_scores is not None:
+        options.reference_file = reference_scores
     try:
         result = build_report(options, echo=lambda line: console.print(line, markup=False, highlight=False))
     except ReportError as exc:

@@ -29,6 +29,7 @@ class Normalizer:
     mode: str
     bounds: dict[str, tuple[float, float]]  # scenario -> (score mapped to 0, score mapped to 1)
     version: str
+    source: str = REFERENCE_FILE.name  # the reference file's name, for captions
 
     def __call__(self, scenario: str, returns: np.ndarray) -> np.ndarray:
         low, high = self.bounds[scenario]
@@ -38,7 +39,7 @@ class Normalizer:
     def label(self) -> str:
         if self.mode == "minmax":
             return "min-max normalised return (each scenario's lowest/highest return in this report's data)"
-        return f"normalised return (0 = random policy, 1 = reference; reference_scores.json v{self.version})"
+        return f"normalised return (0 = random policy, 1 = reference; {self.source} v{self.version})"
 
     @property
     def short_label(self) -> str:
@@ -77,7 +78,7 @@ def reference_normalizer(scenarios: list[str], path: Path = REFERENCE_FILE) -> N
                 f"{path}: scenario {scenario!r}: reference_return must exceed random_return"
             )
         bounds[scenario] = (low, high)
-    return Normalizer("reference", bounds, str(data.get("version", "?")))
+    return Normalizer("reference", bounds, str(data.get("version", "?")), Path(path).name)
 
 
 def minmax_normalizer(values_by_scenario: dict[str, np.ndarray]) -> Normalizer:

@@ -39,11 +39,20 @@ from typing import Any
 
 import numpy as np
 
-from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, ScenarioError
+from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, Family, ScenarioError, family_of, register_family
 from madpo.envs.scenarios import check_int
 from madpo.envs.vec_env import VecStep
 
 SCENARIO = "pettingzoo"
+FACTORY = "madpo.envs.pettingzoo:make_pettingzoo_vec_env"  # the family's factory, as the catalog names it
+
+
+def pettingzoo_task(*names: str, note: str = "a named PettingZoo task") -> Family:
+    """Register named PettingZoo tasks (from a plugin): scenarios built as env=pettingzoo is, from the
+    env.factory and env.kwargs that each one's own config group sets (conf/env/<name>.yaml, found through
+    madpo.plugins.add_config_dir). Their runs, cell ids, reports and reference scores then carry the task's
+    name instead of the one `pettingzoo` every run of env=pettingzoo shares (examples/pettingzoo_task/)."""
+    return register_family(Family("pettingzoo", tuple(names), FACTORY, note=note, configured=True))
 
 
 def load_factory(spec: Any) -> Callable[..., Any]:
@@ -109,9 +118,10 @@ def make_pettingzoo_vec_env(
     env_config: Mapping[str, Any] | None = None,
 ) -> PettingZooVecEnv:
     """The family's factory (madpo.envs.make_vec_env's arguments, plus the run's env config group, which
-    names env.factory and env.kwargs); agent_obsk means nothing here."""
-    if name != SCENARIO:
-        raise ScenarioError(f"scenario {name!r} is not {SCENARIO!r}")
+    names env.factory and env.kwargs); agent_obsk means nothing here. `name`: pettingzoo, or a task that
+    pettingzoo_task registered."""
+    if family_of(name).factory != FACTORY:
+        raise ScenarioError(f"scenario {name!r} is not {SCENARIO!r} or a task pettingzoo_task registered")
     config = _plain(env_config) or {}
     factory = load_factory(config.get("factory"))
     kwargs = config.get("kwargs") or {}
@@ -126,6 +136,7 @@ def make_pettingzoo_vec_env(
         max_episode_steps=max_episode_steps,
         action_map=action_map,
         label=spec,
+        name=name,
     )
 
 
@@ -156,8 +167,9 @@ class PettingZooVecEnv:
         max_episode_steps: int = 1000,
         action_map: str = "clip",
         label: str = SCENARIO,
+        name: str = SCENARIO,
     ) -> None:
-        self.name = SCENARIO
+        self.name = name  # the scenario: pettingzoo, or a named task (pettingzoo_task)
         self.label = label
         self.n_envs = check_int("n_envs", n_envs, 1)
         if obs_mode not in OBS_MODES:
