@@ -194,7 +194,7 @@ def test_a_named_pettingzoo_task_has_its_own_name_from_sweep_to_report(tmp_path:
     generic = subprocess.run(
         [*measure, "--file", str(scores), "pettingzoo"], env=plugin, capture_output=True, text=True
     )
-    assert generic.returncode == 1 and "needs env.factory" in generic.stderr
+    assert generic.returncode == 1 and "what it builds is set per run" in generic.stderr
     assert json.loads(scores.read_text()) == data
 
     entry["reference_return"] = entry["random_return"] + 100.0  # by hand, as the package's file is
@@ -204,7 +204,17 @@ def test_a_named_pettingzoo_task_has_its_own_name_from_sweep_to_report(tmp_path:
     assert reported.returncode == 0, reported.stderr
     table = (tmp_path / "reports" / "pz" / "table_final_returns.md").read_text()
     assert "Multiwalker-2x4" in table
-    assert "scores.json v1" in (tmp_path / "reports" / "pz" / "index.md").read_text()
+    assert (
+        f"reference_scores.json v1, and {scores.resolve()}"
+        in (tmp_path / "reports" / "pz" / "index.md").read_text()
+    )
+    for extra, expected in (
+        (["--reference-scores", str(tmp_path / "none.json")], "none.json: cannot read reference scores"),
+        (["--reference-scores", str(scores), "--normalize", "minmax"], "only --normalize reference reads it"),
+    ):
+        bad = run_madpo([*report, *extra], env=plugin)
+        assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+        assert expected in bad.stderr
     # The package's file has no such scenario: one line saying so and how to proceed.
     refused = run_madpo(report, env=plugin)
     assert refused.returncode == 2

@@ -94,6 +94,25 @@ def test_reference_normalisation_uses_the_versioned_file(tmp_path: Path) -> None
         normalize.reference_normalizer(["Ant-2x4"], bad)
 
 
+def test_a_users_reference_file_is_read_on_top_of_the_packages(tmp_path: Path) -> None:
+    own = tmp_path / "own.json"
+    own.write_text(
+        '{"scenarios": {"Mine-2x1": {"random_return": -10, "reference_return": 90},'
+        ' "Ant-2x4": {"random_return": 0, "reference_return": 2000}}}'
+    )
+    norm = normalize.reference_normalizer(["Mine-2x1", "Ant-2x4", "HalfCheetah-6x1"], extra=own)
+    np.testing.assert_allclose(norm("Mine-2x1", [-10.0, 40.0]), [0.0, 0.5])
+    np.testing.assert_allclose(norm("Ant-2x4", [1000.0]), [0.5])  # the user's entry replaces the package's
+    cheetah = normalize.load_reference_scores()["scenarios"]["HalfCheetah-6x1"]
+    np.testing.assert_allclose(norm("HalfCheetah-6x1", [cheetah["random_return"]]), [0.0])
+    assert norm.label.endswith(f"reference_scores.json v1, and {own.resolve()})")
+    with pytest.raises(normalize.NormalizationError, match=r"'Nope-1x1' in .*reference_scores.json or .*own"):
+        normalize.reference_normalizer(["Nope-1x1"], extra=own)
+    own.write_text('{"scenarios": {"Mine-2x1": {"random_return": -10}}}')
+    with pytest.raises(normalize.NormalizationError, match=r"own.json: scenario 'Mine-2x1' needs numeric"):
+        normalize.reference_normalizer(["Mine-2x1"], extra=own)
+
+
 def test_minmax_normalisation_is_labelled_and_spans_the_data() -> None:
     norm = normalize.minmax_normalizer({"Ant-2x4": np.array([-5.0, 5.0, np.nan, 15.0])})
     np.testing.assert_allclose(norm("Ant-2x4", [-5.0, 5.0, 15.0]), [0.0, 0.5, 1.0])

@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from madpo import plugins
-from madpo.envs.pettingzoo import pettingzoo_task
+from madpo.envs.catalog import pettingzoo_task  # loads no env code: listing names stays fast
 
 # conf/env/Multiwalker-2x4.yaml: env.factory, env.kwargs and the rollout shape of the task.
 plugins.add_config_dir(Path(__file__).with_name("conf"))
 
-pettingzoo_task("Multiwalker-2x4", note="PettingZoo SISL multiwalker, 2 walkers (examples/pettingzoo_task)")
+pettingzoo_task("Multiwalker-2x4")

@@ -74,8 +74,8 @@ def report(
     reference_scores: Annotated[
         Path | None,
         typer.Option(
-            help="The random and reference returns --normalize reference reads (default: the package's "
-            "harness/reference_scores.json); a file of your own for scenarios it lacks"
+            help="A file of random and reference returns of your own (as harness/reference_scores.json), "
+            "read on top of the package's: its entries add scenarios or replace the package's"
         ),
     ] = None,
     results_dir: Annotated[Path, typer.Option(help="Where the sweeps are")] = Path("results"),
@@ -111,7 +111,15 @@ def report(
         only=list(only or []),
     )
     if reference_scores is not None:
-        options.reference_file = reference_scores
+        from harness.report.normalize import NormalizationError, load_reference_scores
+
+        if normalize != "reference":
+            fail(f"--reference-scores {reference_scores}: only --normalize reference reads it")
+        try:
+            load_reference_scores(reference_scores)  # a bad file stops before any cell is read
+        except NormalizationError as exc:
+            fail(f"--reference-scores: {exc}")
+        options.reference_scores = reference_scores
     try:
         result = build_report(options, echo=lambda line: console.print(line, markup=False, highlight=False))
     except ReportError as exc:

@@ -63,6 +63,7 @@ class ReportOptions:
     results_dir: Path = Path("results")
     reports_dir: Path = Path("reports")
     reference_file: Path = REFERENCE_FILE
+    reference_scores: Path | None = None  # the user's file, read on top of reference_file
     # another code base's curves drawn beside the runs: ("HARL HAPPO", docs/validation/harl_reference.csv)
     references: list[tuple[str, Path]] = field(default_factory=list)
     # what the probability of improvement compares: arms named by label or algorithm (empty: MADPO's arms,
@@ -195,7 +196,7 @@ class ReportContext:
                     for s in scenarios
                 }
                 return minmax_normalizer(values)
-            return reference_normalizer(scenarios, self.options.reference_file)
+            return reference_normalizer(scenarios, self.options.reference_file, self.options.reference_scores)
         except NormalizationError as exc:
             raise ReportError(str(exc)) from None
 

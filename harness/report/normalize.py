@@ -29,7 +29,7 @@ class Normalizer:
     mode: str
     bounds: dict[str, tuple[float, float]]  # scenario -> (score mapped to 0, score mapped to 1)
     version: str
-    source: str = REFERENCE_FILE.name  # the reference file's name, for captions
+    extra: str = ""  # the user's reference file read on top of the package's (--reference-scores), if any
 
     def __call__(self, scenario: str, returns: np.ndarray) -> np.ndarray:
         low, high = self.bounds[scenario]
@@ -39,7 +39,9 @@ class Normalizer:
     def label(self) -> str:
         if self.mode == "minmax":
             return "min-max normalised return (each scenario's lowest/highest return in this report's data)"
-        return f"normalised return (0 = random policy, 1 = reference; {self.source} v{self.version})"
+        also = f", and {self.extra}" if self.extra else ""
+        files = f"reference_scores.json v{self.version}{also}"
+        return f"normalised return (0 = random policy, 1 = reference; {files})"
 
     @property
     def short_label(self) -> str:
@@ -58,27 +60,42 @@ def load_reference_scores(path: Path = REFERENCE_FILE) -> dict:
     return data
 
 
-def reference_normalizer(scenarios: list[str], path: Path = REFERENCE_FILE) -> Normalizer:
+def reference_normalizer(
+    scenarios: list[str], path: Path = REFERENCE_FILE, extra: Path | None = None
+) -> Normalizer:
+    """Each scenario's (random, reference) returns from `path`, or from `extra` (a file of the user's, read
+    on top: its entries replace the package's of the same scenario)."""
     data = load_reference_scores(path)
+    entries = {name: path for name in data["scenarios"]}  # scenario -> the file its entry comes from
+    values = dict(data["scenarios"])
+    where = str(path)
+    if extra is not None:
+        own = load_reference_scores(extra)["scenarios"]
+        entries |= dict.fromkeys(own, extra)
+        values |= own
+        where = f"{path} or {extra}"
     bounds = {}
     for scenario in scenarios:
-        entry = data["scenarios"].get(scenario)
+        entry = values.get(scenario)
         if entry is None:
             raise NormalizationError(
-                f"no reference scores for scenario {scenario!r} in {path}; add them or use --normalize minmax"
+                f"no reference scores for scenario {scenario!r} in {where}; add them or use "
+                "--normalize minmax"
             )
+        source = entries[scenario]
         try:
             low, high = float(entry["random_return"]), float(entry["reference_return"])
         except (KeyError, TypeError, ValueError):
             raise NormalizationError(
-                f"{path}: scenario {scenario!r} needs numeric random_return and reference_return"
+                f"{source}: scenario {scenario!r} needs numeric random_return and reference_return"
             ) from None
         if not high > low:
             raise NormalizationError(
-                f"{path}: scenario {scenario!r}: reference_return must exceed random_return"
+                f"{source}: scenario {scenario!r}: reference_return must exceed random_return"
             )
         bounds[scenario] = (low, high)
-    return Normalizer("reference", bounds, str(data.get("version", "?")), Path(path).name)
+    also = "" if extra is None else str(Path(extra).resolve())
+    return Normalizer("reference", bounds, str(data.get("version", "?")), also)
 
 
 def minmax_normalizer(values_by_scenario: dict[str, np.ndarray]) -> Normalizer:

@@ -18,6 +18,7 @@ first use, so that the names are known without loading MuJoCo or torch.
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
@@ -105,9 +106,20 @@ _FAMILIES: list[Family] = []
 _BY_NAME: dict[str, Family] = {}
 
 
+# A scenario name is one path component and one field of a cell id (<algo>_<env>_s<seed>_<hash>): no "_".
+SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9.+-]*")
+
+
 def register_family(family: Family) -> Family:
-    """Make `family`'s scenarios known (after those already registered); refuses a name known already."""
+    """Make `family`'s scenarios known (after those already registered); refuses a name known already, and
+    one that is not letters, digits, '.', '+' and '-' (a name is part of run directories and cell ids)."""
     names = tuple(family.scenarios)
+    bad = [name for name in names if not (isinstance(name, str) and SCENARIO_NAME_RE.fullmatch(name))]
+    if bad:
+        raise ValueError(
+            f"family {family.suite!r}: scenario names are letters, digits, '.', '+' and '-', "
+            f"starting with a letter or digit; got {', '.join(map(repr, bad))}"
+        )
     taken = [name for name in names if name in _BY_NAME]
     if taken or len(set(names)) != len(names) or not names:
         raise ValueError(f"family {family.suite!r}: scenario names must be new and distinct, got {names}")
@@ -194,20 +206,39 @@ ISAAC_DEXHANDS = register_family(
 
 # Any PettingZoo ParallelEnv with Box actions, built by the factory its config names
 # (madpo/envs/pettingzoo.py).
+PETTINGZOO_FACTORY = "madpo.envs.pettingzoo:make_pettingzoo_vec_env"
 PETTINGZOO = register_family(
     Family(
         "pettingzoo",
         ("pettingzoo",),
-        "madpo.envs.pettingzoo:make_pettingzoo_vec_env",
+        PETTINGZOO_FACTORY,
         note="any PettingZoo ParallelEnv with Box actions: env.factory=package.module:function",
         configured=True,
     )
 )
 
+
+def pettingzoo_task(*names: str) -> Family:
+    """Register named PettingZoo tasks (from a plugin): scenarios built as env=pettingzoo is, from the
+    env.factory and env.kwargs that each one's own config group sets (conf/env/<name>.yaml, found through
+    madpo.plugins.add_config_dir). Their runs, cell ids, reports and reference scores then carry the task's
+    name instead of the one `pettingzoo` every run of env=pettingzoo shares (examples/pettingzoo_task/).
+    Here rather than in madpo/envs/pettingzoo.py, so that a plugin registering a task loads nothing more."""
+    return register_family(Family("pettingzoo", tuple(names), PETTINGZOO_FACTORY, configured=True))
+
+
 # The paper's tables by name, for the code that means those (reports, benchmarks, tests).
 MAMUJOCO_SCENARIOS: tuple[str, ...] = MAMUJOCO.scenarios
 MUJOCO_DEXHANDS_SCENARIOS: tuple[str, ...] = MUJOCO_DEXHANDS.scenarios
 ISAAC_DEXHANDS_SCENARIOS: tuple[str, ...] = ISAAC_DEXHANDS.scenarios
+
+
+_BUILT_IN = len(_FAMILIES)  # the families above; a plugin's come after them
+
+
+def built_in_scenarios() -> tuple[str, ...]:
+    """The package's own runnable scenarios, without any a plugin adds."""
+    return tuple(name for family in _FAMILIES[:_BUILT_IN] if family.runnable for name in family.scenarios)
 
 
 def families() -> tuple[Family, ...]:

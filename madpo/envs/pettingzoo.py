@@ -2,7 +2,7 @@
 
 The env is built by the factory the run's config names, with keyword arguments from the config:
 
-    madpo train env=pettingzoo env.factory=pettingzoo.sisl.multiwalker_v9:parallel_env \
+    madpo train env=pettingzoo env.factory=pettingzoo.sisl.multiwalker_v10:parallel_env \
         'env.kwargs={n_walkers: 2}'
 
 `train.n_envs` copies are made (one factory call each) and stepped one after another in this process.
@@ -39,28 +39,27 @@ from typing import Any
 
 import numpy as np
 
-from madpo.envs.catalog import ACTION_MAPS, OBS_MODES, Family, ScenarioError, family_of, register_family
+from madpo.envs.catalog import (
+    ACTION_MAPS,
+    OBS_MODES,
+    PETTINGZOO_FACTORY,
+    ScenarioError,
+    family_of,
+    pettingzoo_task,  # noqa: F401  (its home is the catalog; importable from here too)
+)
 from madpo.envs.scenarios import check_int
 from madpo.envs.vec_env import VecStep
 
 SCENARIO = "pettingzoo"
-FACTORY = "madpo.envs.pettingzoo:make_pettingzoo_vec_env"  # the family's factory, as the catalog names it
 
 
-def pettingzoo_task(*names: str, note: str = "a named PettingZoo task") -> Family:
-    """Register named PettingZoo tasks (from a plugin): scenarios built as env=pettingzoo is, from the
-    env.factory and env.kwargs that each one's own config group sets (conf/env/<name>.yaml, found through
-    madpo.plugins.add_config_dir). Their runs, cell ids, reports and reference scores then carry the task's
-    name instead of the one `pettingzoo` every run of env=pettingzoo shares (examples/pettingzoo_task/)."""
-    return register_family(Family("pettingzoo", tuple(names), FACTORY, note=note, configured=True))
-
-
-def load_factory(spec: Any) -> Callable[..., Any]:
+def load_factory(spec: Any, scenario: str = SCENARIO) -> Callable[..., Any]:
     """The callable `spec` ("package.module:function") names; ScenarioError (one line) when it cannot be."""
     if not isinstance(spec, str) or not spec.strip():
+        where = "" if scenario == SCENARIO else f" (in its conf/env/{scenario}.yaml)"
         raise ScenarioError(
-            f"env={SCENARIO} needs env.factory=package.module:function (a PettingZoo ParallelEnv "
-            f"factory, e.g. pettingzoo.sisl.multiwalker_v9:parallel_env), got {spec!r}"
+            f"env={scenario} needs env.factory=package.module:function{where} (a PettingZoo ParallelEnv "
+            f"factory, e.g. pettingzoo.sisl.multiwalker_v10:parallel_env), got {spec!r}"
         )
     module_name, colon, attribute = spec.strip().partition(":")
     if not colon or not module_name or not attribute:
@@ -120,10 +119,10 @@ def make_pettingzoo_vec_env(
     """The family's factory (madpo.envs.make_vec_env's arguments, plus the run's env config group, which
     names env.factory and env.kwargs); agent_obsk means nothing here. `name`: pettingzoo, or a task that
     pettingzoo_task registered."""
-    if family_of(name).factory != FACTORY:
+    if family_of(name).factory not in (PETTINGZOO_FACTORY, make_pettingzoo_vec_env):
         raise ScenarioError(f"scenario {name!r} is not {SCENARIO!r} or a task pettingzoo_task registered")
     config = _plain(env_config) or {}
-    factory = load_factory(config.get("factory"))
+    factory = load_factory(config.get("factory"), name)
     kwargs = config.get("kwargs") or {}
     if not isinstance(kwargs, dict):
         raise ScenarioError(f"env.kwargs must be a mapping of keyword arguments, got {kwargs!r}")

@@ -1,7 +1,7 @@
 # @package _global_
 # Any PettingZoo ParallelEnv with Box (continuous) action spaces, built by the factory named here with the
 # keyword arguments under env.kwargs (madpo/envs/pettingzoo.py), e.g.
-#   madpo train env=pettingzoo env.factory=pettingzoo.sisl.multiwalker_v9:parallel_env 'env.kwargs={n_walkers: 2}'
+#   madpo train env=pettingzoo env.factory=pettingzoo.sisl.multiwalker_v10:parallel_env 'env.kwargs={n_walkers: 2}'
 env:
   name: pettingzoo
   factory: null         # package.module:function returning a ParallelEnv; required
