@@ -144,6 +144,18 @@ def test_incentive_target_sets_the_coefficient_to_the_wanted_gradient_ratio() ->
     assert stats[M.INCENTIVE_COEF] != 1.0
 
 
+def test_a_coefficient_set_against_a_term_without_gradient_is_not_logged() -> None:
+    """Iteration 0's first agent has no policy to diverge from: its term has no gradient, and the bound
+    its coefficient then takes (1e4) multiplies zero; the log leaves it out, not in the agents' mean."""
+    algo = make("algo.sigma=1.0", "algo.incentive_target=0.3", "algo.order=default")
+    first = algo.update(random_batch(seed=1))
+    assert M.per_agent(M.INCENTIVE_COEF, 0) not in first
+    others = [first[M.per_agent(M.INCENTIVE_COEF, agent)] for agent in range(1, SPEC.n_agents)]
+    assert first[M.INCENTIVE_COEF] == pytest.approx(sum(others) / len(others))
+    second = algo.update(random_batch(seed=2))  # now the first agent has last iteration's policy
+    assert 0 < second[M.per_agent(M.INCENTIVE_COEF, 0)] < 1e4
+
+
 def test_incentive_coef_scales_the_term_and_leaves_the_estimates() -> None:
     algo = make("algo.sigma=1.0", "algo.incentive=kl", "algo.incentive_coef=4.0")  # kl: no noise drawn
     batch = random_batch(seed=1)

@@ -154,6 +154,9 @@ class MonitoredIncentive:
     def __init__(self, monitor: IncentiveMonitor, incentive: Incentive, agent: int):
         self.monitor, self.incentive, self.agent = monitor, incentive, agent
         self.coef: float | None = None if monitor.target is not None else monitor.coef
+        # False when incentive_target met a term without gradient (the first agent's first iteration: no
+        # policy to diverge from yet): the bound it then takes multiplies zero and is not a measurement
+        self.coef_logged = True
         self.term_grads: tuple[Tensor | None, ...] = ()
         self.ratios: list[float] = []
 
@@ -171,12 +174,14 @@ class MonitoredIncentive:
             norm_term, norm_surrogate = global_norm(grads), global_norm(surrogate_grads)
             wanted = monitor.target * norm_surrogate / norm_term if norm_term > 0 else COEF_HIGH
             self.coef = min(max(wanted, COEF_LOW), COEF_HIGH)
+            self.coef_logged = norm_term > 0
         if self.coef != 1.0:
             term = self.coef * term
             grads = tuple(None if g is None else self.coef * g for g in grads)
         self.term_grads = grads
         monitor.stats.add({M.INCENTIVE: term.item()})
-        monitor.stats.add_for_agent(self.agent, {M.INCENTIVE_COEF: self.coef})
+        if self.coef_logged:
+            monitor.stats.add_for_agent(self.agent, {M.INCENTIVE_COEF: self.coef})
         return term
 
     def measure(self) -> None:
