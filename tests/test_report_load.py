@@ -197,6 +197,23 @@ def test_a_slice_lists_only_its_own_stale_cells(tmp_path: Path) -> None:
         load_sweeps(tmp_path / "results", ["main"], only=["colour=red"])
 
 
+def test_a_stale_cell_without_a_readable_state_is_placed_by_its_id(tmp_path: Path) -> None:
+    sweep = tmp_path / "results" / "main"
+    done = write_run(sweep, "happo", "Ant-2x4", 1, 5)
+    (sweep / "grid.json").write_text(json.dumps({"cells": [done.name]}))
+    for seed in (1, 2):  # stale cells whose state.json is damaged: their names are cell ids
+        stale = write_run(sweep, "madpo", "Ant-2x4", seed, 5)
+        (stale / "state.json").write_text("{damaged")
+        stale.rename(sweep / f"madpo_Ant-2x4_s{seed}_abc{seed}")
+    data = load_sweeps(tmp_path / "results", ["main"], only=["seed=1"])
+    assert [r.cell for r in data.runs] == [done.name]
+    assert data.left_out == [
+        "main: 1 cells on disk are not in the sweep's last expansion (grid.json) and are left out: "
+        "madpo_Ant-2x4_s1_abc1"
+    ]
+    assert load_sweeps(tmp_path / "results", ["main"], only=["algo=happo"]).left_out == []
+
+
 def test_a_cell_in_two_sweeps_counts_once(tmp_path: Path) -> None:
     for sweep in ("a", "b"):
         write_run(tmp_path / "results" / sweep, "happo", "Ant-2x4", 1, 5)
