@@ -94,8 +94,8 @@ def write_file(path: Path, data: dict) -> None:
     """Replace the file whole (a temporary file beside it, synced, then renamed): never half-written."""
     fd, partial = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     try:
-        os.chmod(partial, path.stat().st_mode & 0o777 if path.exists() else 0o644)  # not mkstemp's 0600
         with os.fdopen(fd, "w") as handle:
+            os.fchmod(handle.fileno(), path.stat().st_mode & 0o777 if path.exists() else 0o644)  # not 0600
             handle.write(json.dumps(data, indent=2) + "\n")
             handle.flush()
             os.fsync(handle.fileno())

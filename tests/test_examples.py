@@ -205,7 +205,7 @@ def test_a_named_pettingzoo_task_has_its_own_name_from_sweep_to_report(tmp_path:
     table = (tmp_path / "reports" / "pz" / "table_final_returns.md").read_text()
     assert "Multiwalker-2x4" in table
     assert (
-        f"reference_scores.json v1, and {scores.resolve()}"
+        f"reference_scores.json v1, and {scores}"
         in (tmp_path / "reports" / "pz" / "index.md").read_text()
     )
     for extra, expected in (

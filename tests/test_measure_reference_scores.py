@@ -113,7 +113,7 @@ def test_with_a_file_of_its_own_the_default_is_the_plugins_scenarios(tmp_path: P
     assert list(json.loads(scores.read_text())["scenarios"]) == ["Multiwalker-2x4"]
 
 
-@pytest.mark.parametrize("name", ["", "my_task", "a/b", "-x", "two words"])
+@pytest.mark.parametrize("name", ["", "my_task", "a/b", "-x", "two words", "true", "Null", "1e3", "1.5"])
 def test_a_scenario_name_that_cannot_name_a_run_is_refused(name: str) -> None:
     with pytest.raises(ValueError, match="scenario names are letters, digits"):
         catalog.pettingzoo_task(name)

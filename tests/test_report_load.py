@@ -105,7 +105,7 @@ def test_a_users_reference_file_is_read_on_top_of_the_packages(tmp_path: Path) -
     np.testing.assert_allclose(norm("Ant-2x4", [1000.0]), [0.5])  # the user's entry replaces the package's
     cheetah = normalize.load_reference_scores()["scenarios"]["HalfCheetah-6x1"]
     np.testing.assert_allclose(norm("HalfCheetah-6x1", [cheetah["random_return"]]), [0.0])
-    assert norm.label.endswith(f"reference_scores.json v1, and {own.resolve()})")
+    assert norm.label.endswith(f"reference_scores.json v1, and {own})")
     with pytest.raises(normalize.NormalizationError, match=r"'Nope-1x1' in .*reference_scores.json or .*own"):
         normalize.reference_normalizer(["Nope-1x1"], extra=own)
     own.write_text('{"scenarios": {"Mine-2x1": {"random_return": -10}}}')

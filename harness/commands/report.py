@@ -113,7 +113,7 @@ def report(
     if reference_scores is not None:
         from harness.report.normalize import NormalizationError, load_reference_scores
 
-        if normalize != "reference":
+        if normalize == "minmax":  # any other value is refused as a --normalize value, below
             fail(f"--reference-scores {reference_scores}: only --normalize reference reads it")
         try:
             load_reference_scores(reference_scores)  # a bad file stops before any cell is read

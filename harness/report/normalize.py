@@ -94,7 +94,7 @@ def reference_normalizer(
                 f"{source}: scenario {scenario!r}: reference_return must exceed random_return"
             )
         bounds[scenario] = (low, high)
-    also = "" if extra is None else str(Path(extra).resolve())
+    also = "" if extra is None else str(extra)  # as given: a caption names no machine's home directory
     return Normalizer("reference", bounds, str(data.get("version", "?")), also)
 
 

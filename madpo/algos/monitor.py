@@ -154,8 +154,8 @@ class MonitoredIncentive:
     def __init__(self, monitor: IncentiveMonitor, incentive: Incentive, agent: int):
         self.monitor, self.incentive, self.agent = monitor, incentive, agent
         self.coef: float | None = None if monitor.target is not None else monitor.coef
-        # False when incentive_target met a term without gradient (the first agent's first iteration: no
-        # policy to diverge from yet): the bound it then takes multiplies zero and is not a measurement
+        # False when incentive_target met a term without gradient (e.g. the first agent's first iteration,
+        # with no policy to diverge from yet, or a weight of 0): the bound it then takes multiplies zero
         self.coef_logged = True
         self.term_grads: tuple[Tensor | None, ...] = ()
         self.ratios: list[float] = []

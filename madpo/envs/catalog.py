@@ -110,15 +110,30 @@ _BY_NAME: dict[str, Family] = {}
 SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9.+-]*")
 
 
+def _usable_name(name: object) -> bool:
+    """Whether `name` can be a scenario's name: in run directories, cell ids and `env=NAME` overrides
+    (where Hydra would read true, null, nan, inf or a number as a value, not a name)."""
+    if not isinstance(name, str) or not SCENARIO_NAME_RE.fullmatch(name):
+        return False
+    if name.lower() in ("true", "false", "null", "nan", "inf"):
+        return False
+    try:
+        float(name)
+    except ValueError:
+        return True
+    return False
+
+
 def register_family(family: Family) -> Family:
     """Make `family`'s scenarios known (after those already registered); refuses a name known already, and
     one that is not letters, digits, '.', '+' and '-' (a name is part of run directories and cell ids)."""
     names = tuple(family.scenarios)
-    bad = [name for name in names if not (isinstance(name, str) and SCENARIO_NAME_RE.fullmatch(name))]
+    bad = [name for name in names if not _usable_name(name)]
     if bad:
         raise ValueError(
             f"family {family.suite!r}: scenario names are letters, digits, '.', '+' and '-', "
-            f"starting with a letter or digit; got {', '.join(map(repr, bad))}"
+            f"starting with a letter or digit, and not a value such as true, null or 1e3; got "
+            f"{', '.join(map(repr, bad))}"
         )
     taken = [name for name in names if name in _BY_NAME]
     if taken or len(set(names)) != len(names) or not names:
