@@ -204,10 +204,7 @@ def test_a_named_pettingzoo_task_has_its_own_name_from_sweep_to_report(tmp_path:
     assert reported.returncode == 0, reported.stderr
     table = (tmp_path / "reports" / "pz" / "table_final_returns.md").read_text()
     assert "Multiwalker-2x4" in table
-    assert (
-        f"reference_scores.json v1, and {scores}"
-        in (tmp_path / "reports" / "pz" / "index.md").read_text()
-    )
+    assert f"reference_scores.json v1, and {scores}" in (tmp_path / "reports" / "pz" / "index.md").read_text()
     for extra, expected in (
         (["--reference-scores", str(tmp_path / "none.json")], "none.json: cannot read reference scores"),
         (["--reference-scores", str(scores), "--normalize", "minmax"], "only --normalize reference reads it"),
