@@ -18,19 +18,20 @@ Every name, option and the file are checked before anything is measured, and the
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
 import sys
-import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
 from harness.report.normalize import REFERENCE_FILE
+from harness.runstate import temp_file_for
 from madpo.config import ConfigError, compose_config
 from madpo.envs import make_vec_env
 from madpo.envs.catalog import ScenarioError, built_in_scenarios, check_scenario, runnable_scenarios
@@ -39,18 +40,19 @@ from madpo.envs.pettingzoo import SCENARIO as GENERIC_PETTINGZOO
 PACKAGES = ("mujoco", "gymnasium", "gymnasium-robotics", "pettingzoo")  # the versions the file records
 
 
-def _installed(package: str) -> bool:
-    try:
-        metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return False
-    return True
+def installed_versions() -> dict[str, str]:
+    """The versions of PACKAGES that are installed (pettingzoo is optional)."""
+    found = {}
+    for package in PACKAGES:
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            found[package] = metadata.version(package)
+    return found
 
 
-def random_returns(scenario: str, episodes: int, seed: int, n_envs: int = 10) -> np.ndarray:
+def random_returns(scenario: str, env: Any, episodes: int, seed: int, n_envs: int = 10) -> np.ndarray:
     """Returns of the first `episodes` episodes finished by uniform random actions, with the episode
-    length training uses (the scenario's env.max_episode_steps)."""
-    env = compose_config([f"env={scenario}"]).env
+    length training uses; `env` is the scenario's composed env config group (env.max_episode_steps, and
+    what a configured family such as a PettingZoo task builds)."""
     venv = make_vec_env(
         scenario, n_envs=n_envs, seed=seed, max_episode_steps=env.max_episode_steps, env_config=env
     )
@@ -92,17 +94,13 @@ def read_file(path: Path) -> dict:
 
 def write_file(path: Path, data: dict) -> None:
     """Replace the file whole (a temporary file beside it, synced, then renamed): never half-written."""
-    fd, partial = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            os.fchmod(handle.fileno(), path.stat().st_mode & 0o777 if path.exists() else 0o644)  # not 0600
-            handle.write(json.dumps(data, indent=2) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644  # not the temporary file's 0600
+    with temp_file_for(path, "w") as (handle, partial):
+        os.fchmod(handle.fileno(), mode)
+        handle.write(json.dumps(data, indent=2) + "\n")
+        handle.flush()
+        os.fsync(handle.fileno())
         os.replace(partial, path)
-    except BaseException:
-        Path(partial).unlink(missing_ok=True)
-        raise
 
 
 def main() -> None:
@@ -135,6 +133,7 @@ def main() -> None:
         scenarios = [s for s in runnable_scenarios() if s not in built_in and s != GENERIC_PETTINGZOO]
         if not scenarios:
             fail(f"no plugin scenario to measure into {args.file} (set MADPO_PLUGINS, or name the scenarios)")
+    envs = {}
     for scenario in scenarios:  # every name checked before anything is measured
         if scenario == GENERIC_PETTINGZOO:
             fail(
@@ -143,14 +142,14 @@ def main() -> None:
             )
         try:
             check_scenario(scenario)
-            compose_config([f"env={scenario}"])
+            envs[scenario] = compose_config([f"env={scenario}"]).env
         except (ConfigError, ScenarioError, ValueError) as exc:
             fail(f"{exc}; nothing measured")
-    versions = {p: metadata.version(p) for p in PACKAGES if _installed(p)}
+    versions = installed_versions()
     for scenario in scenarios:
         started = time.perf_counter()
         try:
-            returns = random_returns(scenario, args.episodes, args.seed)
+            returns = random_returns(scenario, envs[scenario], args.episodes, args.seed)
         except (ScenarioError, ValueError) as exc:
             fail(f"{scenario}: {exc}; {args.file} not changed")
         data["scenarios"].setdefault(scenario, {}).update(

@@ -66,14 +66,9 @@ def reference_normalizer(
     """Each scenario's (random, reference) returns from `path`, or from `extra` (a file of the user's, read
     on top: its entries replace the package's of the same scenario)."""
     data = load_reference_scores(path)
-    entries = {name: path for name in data["scenarios"]}  # scenario -> the file its entry comes from
-    values = dict(data["scenarios"])
-    where = str(path)
-    if extra is not None:
-        own = load_reference_scores(extra)["scenarios"]
-        entries |= dict.fromkeys(own, extra)
-        values |= own
-        where = f"{path} or {extra}"
+    own = {} if extra is None else load_reference_scores(extra)["scenarios"]
+    values = data["scenarios"] | own
+    where = str(path) if extra is None else f"{path} or {extra}"
     bounds = {}
     for scenario in scenarios:
         entry = values.get(scenario)
@@ -82,7 +77,7 @@ def reference_normalizer(
                 f"no reference scores for scenario {scenario!r} in {where}; add them or use "
                 "--normalize minmax"
             )
-        source = entries[scenario]
+        source = extra if scenario in own else path  # the file its entry comes from
         try:
             low, high = float(entry["random_return"]), float(entry["reference_return"])
         except (KeyError, TypeError, ValueError):
