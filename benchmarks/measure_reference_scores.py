@@ -94,7 +94,8 @@ def read_file(path: Path) -> dict:
 
 def write_file(path: Path, data: dict) -> None:
     """Replace the file whole (a temporary file beside it, synced, then renamed): never half-written."""
-    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644  # not the temporary file's 0600
+    # An existing file keeps its mode, a new one is 0644 whatever the umask left the temporary file.
+    mode = path.stat().st_mode & 0o777 if path.exists() else 0o644
     with temp_file_for(path, "w") as (handle, partial):
         os.fchmod(handle.fileno(), mode)
         handle.write(json.dumps(data, indent=2) + "\n")
